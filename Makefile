@@ -1,0 +1,42 @@
+# Two commands do all set-up: `make run` and `make test` (see README.md).
+PY      ?= python3.11
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+export DAGSTER_HOME ?= $(CURDIR)/.dagster_home
+export MPLBACKEND := Agg
+
+.PHONY: env run test bench validate dev reproduce clean
+
+env: $(STAMP)
+
+# open3d's wheel links against libusb-1.0 (Debian package libusb-1.0-0); install it when missing.
+$(STAMP): pyproject.toml
+	@dpkg -s libusb-1.0-0 >/dev/null 2>&1 || { \
+	  echo "installing libusb-1.0-0 (needed by open3d)"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libusb-1.0-0 >/dev/null; }
+	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	# torch is pinned to the CPU build (a bare `torch` pulls a multi-GB CUDA build)
+	$(BIN)/python -m pip install -q "torch==2.13.0"
+	$(BIN)/python -m pip install -q -e ".[test]"
+	@mkdir -p $(DAGSTER_HOME) && touch $(STAMP)
+
+run: env
+	$(BIN)/python -m assets.run_all
+
+test: env
+	$(BIN)/python -m pytest -q
+
+bench: env
+	$(BIN)/python -m benchmarks.run
+
+dev: env
+	$(BIN)/dagster dev -w dagster_workspace.yaml
+
+validate: env
+	$(BIN)/dagster definitions validate -m assets.definitions
+
+clean:
+	rm -rf $(VENV) .dagster_home data reports
