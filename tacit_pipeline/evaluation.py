@@ -1,0 +1,408 @@
+"""Closed-loop diagnostics of the paper (§IV-D, Evaluation Protocol and Metrics; SPEC §5).
+
+Pure functions over arrays, plus thin wrappers over trial-log DataFrames (one row per
+step, schema in ``docs/INTERFACES.md``). All positions are metres in the robot base
+frame; times are seconds measured from the first logged frame of each trial.
+
+Metrics (one function each):
+
+* ``reach``: palm origin within 150 mm (3-D) of the object during the first 12 s.
+* ``min_fingertip_distance``: minimum fingertip-centre to object distance over the first
+  12 s and the three sensed fingertips.
+* ``failure_phase``: success / pre-arrival / post-arrival.
+* ``closest_approach``: palm at the minimum 3-D palm-object distance over the rollout.
+* ``tracking_slope``: q_j = β o_j + α over trials, 95 % interval by a bootstrap that
+  resamples whole placements (clusters).
+* ``attention_error``: object-to-attention-centroid and object-to-peak distances on the
+  frames of the first 9 s strictly before the first tactile activation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+AXES = ("x", "y", "z")
+TIP_COUNT = 3
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Evaluation parameters (paper §IV-D; "ours" where the paper leaves a value open)."""
+
+    reach_radius: float = 0.150  # m, 3-D grasp-approach region (paper)
+    reach_window: float = 12.0  # s, reach / fingertip-distance window (paper)
+    horizon: float = 30.0  # s, policy-execution horizon (paper)
+    attention_window: float = 9.0  # s, attention-localisation window (paper)
+    active_depth: float = 0.0085  # m, a taxel is active below this gel depth (paper)
+    success_hold: int = 10  # consecutive steps the endpoint criterion must hold (paper, sim)
+    moved_threshold: float = 0.020  # m, object counted as moved (ours; Table VI "peg moved")
+    n_resamples: int = 10000  # cluster-bootstrap resamples (ours)
+    confidence: float = 0.95  # bootstrap interval level (paper)
+    seed: int = 0  # bootstrap RNG seed (ours)
+    slope_axes: tuple[str, ...] = ("x", "y")  # horizontal axes of the tracking slope (paper)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _as_time(time, name: str = "time") -> np.ndarray:
+    t = np.asarray(time, dtype=np.float64)
+    if t.ndim != 1 or t.size == 0:
+        raise ValueError(f"field '{name}': expected a non-empty (T,) array, got shape {t.shape}")
+    return t - t[0]
+
+
+def _as_points(x, n: int, name: str) -> np.ndarray:
+    p = np.asarray(x, dtype=np.float64)
+    if p.shape != (n, 3):
+        raise ValueError(f"field '{name}': expected shape ({n}, 3), got {p.shape}")
+    return p
+
+
+def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(a - b, axis=-1)
+
+
+# --------------------------------------------------------------------------- per-trial metrics
+
+
+def reach(time, palm, obj, config: EvalConfig = EvalConfig()) -> bool:
+    """Reach (paper §IV-D): palm origin within ``reach_radius`` (3-D) of the object at some
+    frame of the first ``reach_window`` seconds.
+
+    Args: ``time (T,)`` s, ``palm (T,3)`` m, ``obj (T,3)`` m. Time is taken relative to the
+    first frame; frames with ``t <= reach_window`` count, and "within" is ``d <= radius``.
+    """
+    t = _as_time(time)
+    d = _distance(_as_points(palm, t.size, "palm"), _as_points(obj, t.size, "obj"))
+    return bool(np.any(d[t <= config.reach_window] <= config.reach_radius))
+
+
+def min_fingertip_distance(time, tips, obj, config: EvalConfig = EvalConfig()) -> float:
+    """Minimum fingertip distance (paper §IV-D): minimum over the frames of the first
+    ``reach_window`` seconds and the three sensed fingertips of the fingertip-centre to
+    object-centre distance.
+
+    Args: ``time (T,)``, ``tips (T,3,3)`` (frame, sensed tip, xyz), ``obj (T,3)``. Returns m.
+    """
+    t = _as_time(time)
+    tp = np.asarray(tips, dtype=np.float64)
+    if tp.shape != (t.size, TIP_COUNT, 3):
+        raise ValueError(f"field 'tips': expected shape ({t.size}, {TIP_COUNT}, 3), got {tp.shape}")
+    o = _as_points(obj, t.size, "obj")
+    d = _distance(tp, o[:, None, :])[t <= config.reach_window]
+    if d.size == 0:
+        raise ValueError(f"field 'time': expected at least one frame within the first {config.reach_window} s")
+    return float(np.min(d))
+
+
+def failure_phase(reached: bool, success: bool) -> str:
+    """Failure phase (paper §IV-D/§V-A): ``"success"``; else ``"pre-arrival"`` when the
+    trial never reached the object, ``"post-arrival"`` when it reached but failed."""
+    if success:
+        return "success"
+    return "post-arrival" if reached else "pre-arrival"
+
+
+def closest_approach_index(palm, obj) -> int:
+    """Index of the frame of minimum 3-D palm-object distance over the whole rollout."""
+    p = np.asarray(palm, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] == 0:
+        raise ValueError(f"field 'palm': expected a non-empty (T, 3) array, got {p.shape}")
+    return int(np.argmin(_distance(p, _as_points(obj, p.shape[0], "obj"))))
+
+
+def closest_approach(palm, obj) -> np.ndarray:
+    """Palm at closest approach q_j (paper §IV-D, Eq. 5): palm position (3,) at the frame of
+    minimum 3-D palm-object distance over the whole rollout. Args ``palm (T,3)``, ``obj (T,3)``."""
+    return np.asarray(palm, dtype=np.float64)[closest_approach_index(palm, obj)].copy()
+
+
+def object_moved(obj, config: EvalConfig = EvalConfig()) -> bool:
+    """Object moved (ours, Table VI "peg moved"): the 3-D displacement of the object from
+    its first logged position exceeds ``moved_threshold`` at some frame. ``obj (T,3)``."""
+    o = np.asarray(obj, dtype=np.float64)
+    if o.ndim != 2 or o.shape[1] != 3 or o.shape[0] == 0:
+        raise ValueError(f"field 'obj': expected a non-empty (T, 3) array, got {o.shape}")
+    return bool(np.max(_distance(o, o[0])) > config.moved_threshold)
+
+
+def held_success(criterion, config: EvalConfig = EvalConfig()) -> bool:
+    """Simulation success (paper §IV-D): the endpoint criterion (T,) bool holds for
+    ``success_hold`` consecutive steps."""
+    c = np.asarray(criterion, dtype=bool)
+    run = 0
+    for ok in c:
+        run = run + 1 if ok else 0
+        if run >= config.success_hold:
+            return True
+    return False
+
+
+def first_activation_index(tactile_active) -> int | None:
+    """Index of the first frame with any active taxel (None if none). Works for both the
+    per-step flag and the cumulative "activation seen" flag of the trial log."""
+    a = np.asarray(tactile_active, dtype=bool)
+    hits = np.flatnonzero(a)
+    return int(hits[0]) if hits.size else None
+
+
+def attention_frames(time, tactile_active, config: EvalConfig = EvalConfig()) -> np.ndarray:
+    """Boolean mask (T,) of the frames kept for attention localisation (paper §IV-D): frames
+    of the first ``attention_window`` seconds (``t <= window``) and strictly before the first
+    tactile activation (any taxel depth below 8.5 mm)."""
+    t = _as_time(time)
+    a = np.asarray(tactile_active, dtype=bool)
+    if a.shape != t.shape:
+        raise ValueError(f"field 'tactile_active': expected shape {t.shape}, got {a.shape}")
+    keep = t <= config.attention_window
+    first = first_activation_index(a)
+    if first is not None:
+        keep[first:] = False
+    return keep
+
+
+def attention_error(time, obj, centroid, peak, tactile_active,
+                    config: EvalConfig = EvalConfig()) -> tuple[np.ndarray, np.ndarray]:
+    """Attention localisation error (paper §IV-D): per kept frame, the 3-D distance from
+    the object to the attention centroid p̄ (XYZ) and to the highest-weight camera point.
+
+    Args: ``time (T,)``, ``obj (T,3)``, ``centroid (T,3)``, ``peak (T,3)``,
+    ``tactile_active (T,)`` bool. Frames are those of ``attention_frames``; frames where the
+    policy produced no attention (NaN rows, e.g. between replanning calls) are dropped.
+    Returns ``(centroid_errors (F,), peak_errors (F,))`` in metres.
+    """
+    t = np.asarray(time)
+    n = t.shape[0] if t.ndim == 1 else -1
+    keep = attention_frames(time, tactile_active, config)
+    o = _as_points(obj, n, "obj")
+    c = _as_points(centroid, n, "centroid")
+    p = _as_points(peak, n, "peak")
+    keep &= np.isfinite(c).all(axis=1) & np.isfinite(p).all(axis=1)
+    return _distance(c[keep], o[keep]), _distance(p[keep], o[keep])
+
+
+# --------------------------------------------------------------------------- tracking slope
+
+
+@dataclass(frozen=True)
+class SlopeResult:
+    """Tracking slope β and intercept α with a cluster-bootstrap interval (paper §IV-D)."""
+
+    beta: float
+    alpha: float
+    ci_low: float
+    ci_high: float
+    contains_zero: bool
+    contains_one: bool
+    n_trials: int = 0
+    n_placements: int = 0
+    n_degenerate: int = 0  # resamples with a single distinct placement (slope undefined)
+
+
+def _slope_from_sums(n, so, sq, soo, soq):
+    """Least-squares slope and intercept from sufficient statistics (broadcasts)."""
+    den = n * soo - so * so
+    with np.errstate(invalid="ignore", divide="ignore"):
+        beta = (n * soq - so * sq) / den
+        alpha = (sq - beta * so) / n
+    return beta, alpha, den
+
+
+def cluster_bootstrap_counts(n_clusters: int, config: EvalConfig = EvalConfig()) -> np.ndarray:
+    """Cluster bootstrap design (B, P) int: row b says how many times each of the P
+    placements enters resample b. Each resample draws P placements with replacement and
+    takes *all* trials of each drawn placement, so a resample is a multiset of whole
+    placements. Seeded by ``config.seed``."""
+    if n_clusters < 1:
+        raise ValueError(f"field 'placement': expected at least one placement, got {n_clusters}")
+    rng = np.random.default_rng(config.seed)
+    draws = rng.integers(0, n_clusters, size=(config.n_resamples, n_clusters))
+    counts = np.zeros((config.n_resamples, n_clusters), dtype=np.int64)
+    np.add.at(counts, (np.arange(config.n_resamples)[:, None], draws), 1)
+    return counts
+
+
+def tracking_slope(q, o, placement, config: EvalConfig = EvalConfig()) -> SlopeResult:
+    """Tracking slope (paper §IV-D, Eq. 5): least-squares fit q_j = β o_j + α + ε_j over
+    trials j of one horizontal axis, with a 95 % percentile interval from a bootstrap over
+    placements.
+
+    Args: ``q (J,)`` palm coordinate at closest approach, ``o (J,)`` per-placement median
+    object coordinate, ``placement (J,)`` placement label of each trial.
+
+    The bootstrap resamples the placements (the independent unit, §IV-D), each with all its
+    trials, ``n_resamples`` times (``cluster_bootstrap_counts``), refits β on each resample
+    and takes the (1-c)/2 and (1+c)/2 percentiles. ``scipy.stats.bootstrap`` resamples
+    observations of each sample independently and has no cluster option, and resamples that
+    draw a single placement have no defined slope, so this is an explicit seeded cluster
+    bootstrap; such degenerate resamples are dropped and counted in ``n_degenerate``.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    o = np.asarray(o, dtype=np.float64)
+    pl = np.asarray(placement)
+    if q.ndim != 1 or q.shape != o.shape or pl.shape != q.shape:
+        raise ValueError(f"fields 'q', 'o', 'placement': expected equal (J,) shapes, got {q.shape}, {o.shape}, {pl.shape}")
+    if not (np.isfinite(q).all() and np.isfinite(o).all()):
+        raise ValueError("fields 'q', 'o': expected finite values")
+    labels, inv = np.unique(pl, return_inverse=True)
+    if labels.size < 2:
+        raise ValueError(f"field 'placement': expected at least two placements for a slope, got {labels.size}")
+    beta, alpha, den = _slope_from_sums(q.size, o.sum(), q.sum(), (o * o).sum(), (o * q).sum())
+    if not den > 0:
+        raise ValueError("field 'o': expected object positions that differ between placements")
+    # per-placement sufficient statistics, then every resample as a weighted sum of them
+    stats = np.stack([np.bincount(inv, weights=w, minlength=labels.size)
+                      for w in (np.ones_like(o), o, q, o * o, o * q)], axis=1)  # (P, 5)
+    counts = cluster_bootstrap_counts(labels.size, config)
+    tot = counts @ stats  # (B, 5)
+    b, _, d = _slope_from_sums(*tot.T)
+    scale = max(float(np.ptp(o)), 1e-12) ** 2 * tot[:, 0] ** 2
+    ok = d > 1e-9 * scale
+    lo_q, hi_q = 50 * (1 - config.confidence), 50 * (1 + config.confidence)
+    lo, hi = np.percentile(b[ok], [lo_q, hi_q]) if ok.any() else (np.nan, np.nan)
+    return SlopeResult(beta=float(beta), alpha=float(alpha), ci_low=float(lo), ci_high=float(hi),
+                       contains_zero=bool(lo <= 0.0 <= hi), contains_one=bool(lo <= 1.0 <= hi),
+                       n_trials=int(q.size), n_placements=int(labels.size),
+                       n_degenerate=int((~ok).sum()))
+
+
+# --------------------------------------------------------------------------- trial logs
+
+POSITION_GROUPS = ("palm", "obj", "tip0", "tip1", "tip2")
+REQUIRED = ("task", "policy", "seed", "trial", "placement", "step", "time", "tactile_active", "success",
+            *(f"{g}_{a}" for g in POSITION_GROUPS for a in AXES))
+ATTENTION_COLUMNS = tuple(f"attn_{k}_{a}" for k in ("centroid", "peak") for a in AXES)
+OPTIONAL_KEYS = ("split", "session")
+
+
+def _check_columns(df: pd.DataFrame, columns, what: str = "trial log") -> None:
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise ValueError(f"{what}: column '{missing[0]}': missing (expected the INTERFACES.md trial-log schema)")
+
+
+def trial_keys(df: pd.DataFrame) -> list[str]:
+    """Columns that identify one trial: task, [split], policy, seed, trial."""
+    keys = ["task", "split", "policy", "seed", "trial"]
+    return [k for k in keys if k in df.columns]
+
+
+def group_keys(df: pd.DataFrame) -> list[str]:
+    """Columns that identify one evaluated checkpoint: task, [split], policy, seed."""
+    return [k for k in trial_keys(df) if k != "trial"]
+
+
+def _xyz(g: pd.DataFrame, prefix: str) -> np.ndarray:
+    return g[[f"{prefix}_{a}" for a in AXES]].to_numpy(dtype=np.float64)
+
+
+def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.DataFrame:
+    """Per-trial metrics from a per-step trial log (paper §IV-D).
+
+    One row per trial with the trial keys and placement/session plus: ``reach``,
+    ``min_tip_distance`` (m), ``success``, ``phase``, ``moved``, ``q_x, q_y`` (palm at closest
+    approach), ``off_x, off_y`` (palm minus object at closest approach), ``obj0_x, obj0_y``
+    (object at the first frame), ``o_x, o_y`` (per-placement median of ``obj0`` over the trials
+    of the same task/split/policy/seed/placement), ``first_activation_time`` (s, NaN if none),
+    ``duration`` (s) and ``n_steps``. Frames after ``config.horizon`` seconds are ignored;
+    ``success`` is the trial-level flag of the log.
+    """
+    _check_columns(df, REQUIRED)
+    if df.empty:
+        raise ValueError("trial log: expected at least one row, got none")
+    keys = trial_keys(df)
+    rows = []
+    for key, g in df.sort_values(keys + ["step"]).groupby(keys, sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        try:
+            rows.append(_summarise_one(g, dict(zip(keys, key)), config))
+        except ValueError as exc:
+            raise ValueError(f"trial {dict(zip(keys, key))}: {exc}") from None
+    out = pd.DataFrame(rows)
+    med_keys = [k for k in keys if k != "trial"] + ["placement"]
+    for a in ("x", "y"):
+        out[f"o_{a}"] = out.groupby(med_keys)[f"obj0_{a}"].transform("median")
+    return out
+
+
+def _summarise_one(g: pd.DataFrame, row: dict, config: EvalConfig) -> dict:
+    """Metrics of one trial's rows (sorted by step); see ``summarise_trials``."""
+    t_all = g["time"].to_numpy(dtype=np.float64)
+    g = g[t_all - t_all[0] <= config.horizon + 1e-9]  # the rollout is the 30 s horizon
+    t = g["time"].to_numpy(dtype=np.float64)
+    palm, obj = _xyz(g, "palm"), _xyz(g, "obj")
+    tips = np.stack([_xyz(g, f"tip{i}") for i in range(TIP_COUNT)], axis=1)
+    r = reach(t, palm, obj, config)
+    s = bool(g["success"].any())
+    k = closest_approach_index(palm, obj)
+    first = first_activation_index(g["tactile_active"].to_numpy(dtype=bool))
+    row.update(
+        placement=g["placement"].iloc[0],
+        session=g["session"].iloc[0] if "session" in g else 0,
+        reach=r, min_tip_distance=min_fingertip_distance(t, tips, obj, config), success=s,
+        phase=failure_phase(r, s), moved=object_moved(obj, config),
+        q_x=palm[k, 0], q_y=palm[k, 1], off_x=palm[k, 0] - obj[k, 0], off_y=palm[k, 1] - obj[k, 1],
+        obj0_x=obj[0, 0], obj0_y=obj[0, 1],
+        first_activation_time=(t[first] - t[0]) if first is not None else np.nan,
+        duration=t[-1] - t[0], n_steps=len(g),
+    )
+    return row
+
+
+def _summary(df: pd.DataFrame, config: EvalConfig) -> pd.DataFrame:
+    return df if "q_x" in df.columns else summarise_trials(df, config)
+
+
+def tracking_slopes(trials_df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.DataFrame:
+    """Tracking slopes (paper §IV-D, Table III) per checkpoint and horizontal axis.
+
+    Accepts a per-step trial log or the output of ``summarise_trials``. Returns one row per
+    (task, [split], policy, seed, axis) with the ``SlopeResult`` fields; a checkpoint whose
+    trials cover fewer than two distinct placements gets NaN fields.
+    """
+    s = _summary(trials_df, config)
+    keys = group_keys(s)
+    rows = []
+    for key, g in s.groupby(keys, sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        for a in config.slope_axes:
+            row = dict(zip(keys, key), axis=a)
+            try:
+                res = tracking_slope(g[f"q_{a}"].to_numpy(), g[f"o_{a}"].to_numpy(),
+                                     g["placement"].to_numpy(), config)
+                row.update(vars(res))
+            except ValueError:
+                row.update(beta=np.nan, alpha=np.nan, ci_low=np.nan, ci_high=np.nan,
+                           contains_zero=False, contains_one=False, n_trials=len(g),
+                           n_placements=int(g["placement"].nunique()), n_degenerate=0)
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def attention_error_summary(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.DataFrame:
+    """Attention localisation (paper §IV-D/§V-A): framewise medians per checkpoint.
+
+    Pools the kept frames (``attention_error``) of all trials of each (task, [split], policy,
+    seed) and returns ``centroid_median, peak_median`` (m), ``n_frames``, ``n_trials``.
+    Checkpoints without attention outputs (all NaN) are omitted.
+    """
+    _check_columns(df, REQUIRED + ATTENTION_COLUMNS)
+    tk, gk = trial_keys(df), group_keys(df)
+    pooled: dict[tuple, list] = {}
+    for key, g in df.sort_values(tk + ["step"]).groupby(tk, sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        ce, pe = attention_error(g["time"].to_numpy(), _xyz(g, "obj"), _xyz(g, "attn_centroid"),
+                                 _xyz(g, "attn_peak"), g["tactile_active"].to_numpy(dtype=bool), config)
+        if ce.size:
+            pooled.setdefault(key[: len(gk)], []).append((ce, pe))
+    rows = []
+    for key, parts in pooled.items():
+        ce = np.concatenate([c for c, _ in parts])
+        pe = np.concatenate([p for _, p in parts])
+        rows.append(dict(zip(gk, key), centroid_median=float(np.median(ce)),
+                         peak_median=float(np.median(pe)), n_frames=int(ce.size), n_trials=len(parts)))
+    cols = gk + ["centroid_median", "peak_median", "n_frames", "n_trials"]
+    return pd.DataFrame(rows, columns=cols)

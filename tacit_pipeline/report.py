@@ -1,0 +1,542 @@
+"""The paper's tables and figures, rendered from our own closed-loop runs (§IV-C, §V).
+
+``render_report(trials_df, coverage, out_dir)`` writes Markdown + CSV + PNG into
+``out_dir`` (each file written to a temporary name and renamed into place) and returns
+``{"markdown": str, "files": [paths]}``. Inputs:
+
+* ``trials_df``: the per-step trial log of ``rollout.run_trials`` (INTERFACES.md schema),
+  all tasks / policies / training seeds concatenated; an optional ``split`` column marks
+  ``"primary"`` and ``"heldout"`` runs (no column: everything is primary).
+* ``coverage``: label-coverage statistics per task from the label chain, a DataFrame (task
+  as index or column) or a ``{task: {column: value}}`` dict with columns ``events,
+  events_per_demo, retained, total, percent, demos_covered, peak_below_eta``, or a dict
+  ``task -> coverage.label_coverage(...)`` (its column names are accepted); or None.
+* ``attention_example`` (optional): one replanning frame of one rollout for the attention
+  figure: ``rgb, intrinsics, extrinsic, camera_points, weights, object_position`` and
+  optionally ``centroid, peak, time``.
+
+Tables: II (reach and success), III (tracking slopes with intervals), VI (three-seed
+controls, counts ordered by seed), held-out interaction, approach diagnostics (minimum
+fingertip distance, failure phases), attention localisation, label coverage. A missing
+policy, seed or task renders as "—". Figures: mean palm-to-object distance over time with
+one-standard-error shading, the 150 mm line and the 12 s line; horizontal palm offsets at
+closest approach with 150 / 300 mm rings; attention before touch on one rollout; label
+coverage.
+"""
+from __future__ import annotations
+
+import io
+import os
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from tacit_pipeline import evaluation as ev  # noqa: E402
+from tacit_pipeline.evaluation import EvalConfig  # noqa: E402
+
+MISSING = "—"
+POLICY_LABELS = {
+    "a1_dp3": "A1 DP3",
+    "a2_vt_fusion": "A2 3D VT fusion",
+    "a2_5_attention_unsupervised": "A2.5",
+    "tacit_contact": "TACIT-contact",
+    "tacit": "TACIT",
+}
+MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",
+                  "reach": "reached", "moved": "moved", "success": "success"}
+COVERAGE_COLUMNS = ("events", "events_per_demo", "retained", "total", "percent", "demos_covered",
+                    "peak_below_eta")
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """What the report shows (paper §IV-C/§V; our defaults where the paper is silent)."""
+
+    tasks: tuple[str, ...] = ("ball", "peg")  # shown even when absent (as "—"); others appended
+    primary_seed: int = 1  # the primary tables retain training seed 1 (paper §IV-C)
+    seeds: tuple[int, ...] = (1, 2, 3)  # Table VI order
+    main_policies: tuple[str, ...] = ("a1_dp3", "a2_vt_fusion", "tacit")
+    control_policies: tuple[str, ...] = ("a2_vt_fusion", "a2_5_attention_unsupervised", "tacit_contact", "tacit")
+    reference_policy: str = "tacit"  # held-out per-case comparison
+    control_measures: tuple[tuple[str, tuple[str, ...]], ...] = (("peg", ("moved", "success")),
+                                                                 ("ball", ("reach", "success")))
+    default_measures: tuple[str, ...] = ("reach", "success")
+    heldout_measures: tuple[str, ...] = ("reach", "moved", "success")
+    primary_split: str = "primary"
+    heldout_split: str = "heldout"
+    rings_m: tuple[float, ...] = (0.150, 0.300)  # offset-figure reference rings (paper Fig. 4b)
+    dpi: int = 120
+    eval: EvalConfig = field(default_factory=EvalConfig)  # metric definitions
+
+
+# --------------------------------------------------------------------------- data views
+
+
+def _label(policy: str) -> str:
+    return POLICY_LABELS.get(policy, policy)
+
+
+def _tasks(df: pd.DataFrame, cfg: ReportConfig) -> list[str]:
+    present = [] if df is None or df.empty or "task" not in df else sorted(map(str, df["task"].unique()))
+    return list(cfg.tasks) + [t for t in present if t not in cfg.tasks]
+
+
+def _split(s: pd.DataFrame, name: str, cfg: ReportConfig) -> pd.DataFrame:
+    if s.empty:
+        return s
+    if "split" not in s.columns:
+        return s if name == cfg.primary_split else s.iloc[0:0]
+    return s[s["split"] == name]
+
+
+def _summary(trials_df: pd.DataFrame | None, cfg: ReportConfig) -> pd.DataFrame:
+    if trials_df is None or trials_df.empty:
+        return pd.DataFrame(columns=["task", "policy", "seed", "trial", "placement", "reach", "success",
+                                     "moved", "phase", "min_tip_distance", "off_x", "off_y"])
+    return ev.summarise_trials(trials_df, cfg.eval)
+
+
+def _cell(s: pd.DataFrame, task: str, policy: str, seed: int, measure: str) -> tuple[int, int] | None:
+    g = s[(s["task"] == task) & (s["policy"] == policy) & (s["seed"] == seed)]
+    if g.empty:
+        return None
+    return int(g[measure].astype(bool).sum()), int(len(g))
+
+
+def _measures(task: str, cfg: ReportConfig) -> tuple[str, ...]:
+    return dict(cfg.control_measures).get(task, cfg.default_measures)
+
+
+def _measure_label(task: str, measure: str) -> str:
+    return f"{task.capitalize()} {MEASURE_LABELS.get((task, measure), MEASURE_LABELS.get(measure, measure))}"
+
+
+# --------------------------------------------------------------------------- tables
+
+
+def table_reach_success(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
+    """Table II (paper §V-A): reach and success counts "k/n" per policy (rows) and task,
+    primary split, training seed ``primary_seed``."""
+    s = _split(summary, cfg.primary_split, cfg)
+    out = {}
+    for task in _tasks(s, cfg):
+        for m in ("reach", "success"):
+            col = []
+            for p in cfg.main_policies:
+                c = _cell(s, task, p, cfg.primary_seed, m)
+                col.append(MISSING if c is None else f"{c[0]}/{c[1]}")
+            out[f"{task.capitalize()} {m}"] = col
+    return pd.DataFrame(out, index=pd.Index([_label(p) for p in cfg.main_policies], name="Policy"))
+
+
+def _fmt_slope(r) -> str:
+    if r is None or not np.isfinite(r["beta"]):
+        return MISSING
+    return f"{r['beta']:.2f} [{r['ci_low']:.2f}, {r['ci_high']:.2f}]"
+
+
+def table_slopes(slopes: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
+    """Table III (paper §V-A): tracking slope β with its 95 % placement-bootstrap interval,
+    "β [low, high]", rows task/axis, columns policies (primary split, seed ``primary_seed``)."""
+    s = _split(slopes, cfg.primary_split, cfg)
+    rows, index = [], []
+    for task in _tasks(s, cfg):
+        for axis in cfg.eval.slope_axes:
+            row = []
+            for p in cfg.main_policies:
+                g = s[(s["task"] == task) & (s["policy"] == p) & (s["seed"] == cfg.primary_seed)
+                      & (s["axis"] == axis)] if not s.empty else s
+                row.append(_fmt_slope(None if g.empty else g.iloc[0]))
+            rows.append(row)
+            index.append(f"{task} {axis}")
+    return pd.DataFrame(rows, index=pd.Index(index, name="Task / axis"),
+                        columns=[_label(p) for p in cfg.main_policies])
+
+
+def table_controls(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
+    """Table VI (paper §V-C): counts per training seed ordered ``seeds`` ("a, b, c"), rows
+    task measures "(/n)", columns the control policies; a missing seed is "—"."""
+    s = _split(summary, cfg.primary_split, cfg)
+    rows, index = [], []
+    for task in _tasks(s, cfg):
+        for m in _measures(task, cfg):
+            cells = {p: [_cell(s, task, p, seed, m) for seed in cfg.seeds] for p in cfg.control_policies}
+            ns = [c[1] for cs in cells.values() for c in cs if c is not None]
+            n = str(max(ns)) if ns else MISSING
+            rows.append([", ".join(MISSING if c is None else str(c[0]) for c in cells[p]) for p in cfg.control_policies])
+            index.append(f"{_measure_label(task, m)} (/{n})")
+    return pd.DataFrame(rows, index=pd.Index(index, name="Measure"),
+                        columns=[_label(p) for p in cfg.control_policies])
+
+
+def table_heldout(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
+    """Held-out interaction (paper §V-B, Table V): per task measure, pooled rollout counts per
+    policy on the held-out split (seed ``primary_seed``), and the number of held-out
+    placement cases where the reference policy is higher / lower than each baseline (ties
+    omitted)."""
+    s = _split(summary, cfg.heldout_split, cfg)
+    s = s[s["seed"] == cfg.primary_seed] if not s.empty else s
+    base = [p for p in cfg.main_policies if p != cfg.reference_policy]
+    cols = [_label(p) for p in cfg.main_policies] + [f"{_label(cfg.reference_policy)} vs. {_label(b)}" for b in base]
+    rows, index = [], []
+    for task in _tasks(s, cfg):
+        t = s[s["task"] == task] if not s.empty else s
+        for m in cfg.heldout_measures:
+            row = []
+            for p in cfg.main_policies:
+                g = t[t["policy"] == p] if not t.empty else t
+                row.append(MISSING if g.empty else f"{int(g[m].astype(bool).sum())}/{len(g)}")
+            ref = t[t["policy"] == cfg.reference_policy] if not t.empty else t
+            for b in base:
+                other = t[t["policy"] == b] if not t.empty else t
+                if ref.empty or other.empty:
+                    row.append(MISSING)
+                    continue
+                a = ref.groupby("placement")[m].sum().astype(int)
+                c = other.groupby("placement")[m].sum().astype(int)
+                a, c = a.align(c, join="inner")
+                row.append(f"{int((a > c).sum())} / {int((a < c).sum())}")
+            rows.append(row)
+            index.append(_measure_label(task, m))
+    return pd.DataFrame(rows, index=pd.Index(index, name="Task stage"), columns=cols)
+
+
+def table_approach(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
+    """Approach diagnostics (paper §V-A): per task and policy (primary split and seed), the
+    median [IQR] minimum fingertip distance in mm and the success / pre-arrival /
+    post-arrival counts."""
+    s = _split(summary, cfg.primary_split, cfg)
+    rows, index = [], []
+    for task in _tasks(s, cfg):
+        for p in cfg.main_policies:
+            g = s[(s["task"] == task) & (s["policy"] == p) & (s["seed"] == cfg.primary_seed)] if not s.empty else s
+            index.append(f"{task} {_label(p)}")
+            if g.empty:
+                rows.append([MISSING] * 4)
+                continue
+            q1, med, q3 = np.percentile(g["min_tip_distance"] * 1000.0, [25, 50, 75])
+            rows.append([f"{med:.1f} [{q1:.1f}, {q3:.1f}]"]
+                        + [str(int((g["phase"] == ph).sum())) for ph in ("success", "pre-arrival", "post-arrival")])
+    return pd.DataFrame(rows, index=pd.Index(index, name="Task / policy"),
+                        columns=["Min fingertip distance (mm)", "Success", "Pre-arrival", "Post-arrival"])
+
+
+def table_attention(att: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
+    """Attention localisation (paper §V-A): framewise median peak / centroid error (mm) per
+    task, attention policy and training seed, over frames of the first 9 s before the first
+    tactile activation."""
+    s = _split(att, cfg.primary_split, cfg)
+    att_policies = [p for p in cfg.control_policies if p not in ("a2_vt_fusion", "a1_dp3")]
+    rows, index = [], []
+    for task in _tasks(s, cfg):
+        for p in att_policies:
+            for seed in cfg.seeds:
+                g = s[(s["task"] == task) & (s["policy"] == p) & (s["seed"] == seed)] if not s.empty else s
+                index.append(f"{task} {_label(p)} seed {seed}")
+                if g.empty:
+                    rows.append([MISSING] * 3)
+                else:
+                    r = g.iloc[0]
+                    rows.append([f"{1000 * r['peak_median']:.1f}", f"{1000 * r['centroid_median']:.1f}", str(int(r["n_frames"]))])
+    return pd.DataFrame(rows, index=pd.Index(index, name="Task / policy / seed"),
+                        columns=["Peak error (mm)", "Centroid error (mm)", "Frames"])
+
+
+COVERAGE_ALIASES = {"events_total": "events", "frames_retained": "retained", "frames_total": "total",
+                    "retained_percent": "percent", "low_peak_frames": "peak_below_eta"}
+
+
+def coverage_frame(coverage) -> pd.DataFrame:
+    """Normalise label-coverage input to a DataFrame with one row per label set and
+    ``COVERAGE_COLUMNS`` (plus ``demos_total`` when given). Accepted: a DataFrame indexed by
+    task (or with ``task`` and optional ``variant`` columns); a dict ``task -> {column:
+    value}``; or a dict ``task -> DataFrame`` indexed by variant, as
+    ``coverage.label_coverage`` returns (rows labelled "task / variant"). Column names of
+    ``coverage.label_coverage`` (``events_total, frames_retained, ...``) are accepted too."""
+    if coverage is None:
+        return pd.DataFrame(columns=list(COVERAGE_COLUMNS), index=pd.Index([], name="labels"))
+    if isinstance(coverage, dict):
+        parts = []
+        for task, v in coverage.items():
+            if isinstance(v, pd.DataFrame):
+                d = v.copy()
+                d.index = [f"{task} / {i}" for i in d.index]
+            else:
+                d = pd.DataFrame([dict(v)], index=[str(task)])
+            parts.append(d)
+        df = pd.concat(parts) if parts else pd.DataFrame(columns=list(COVERAGE_COLUMNS))
+    else:
+        df = pd.DataFrame(coverage).copy()
+        if "task" in df.columns:
+            lab = df["task"].astype(str)
+            if "variant" in df.columns:
+                lab = lab + " / " + df["variant"].astype(str)
+            df.index = lab
+    df = df.rename(columns=COVERAGE_ALIASES)
+    missing = [c for c in COVERAGE_COLUMNS if c not in df.columns]
+    if missing:
+        raise ValueError(f"coverage: column '{missing[0]}': missing (expected {', '.join(COVERAGE_COLUMNS)})")
+    df.index.name = "labels"
+    return df[list(COVERAGE_COLUMNS) + (["demos_total"] if "demos_total" in df.columns else [])]
+
+
+def table_coverage(coverage) -> pd.DataFrame:
+    """Label coverage (paper §IV-C): events, events per demonstration, retained / total
+    frames and percentage, demonstrations covered, retained frames with aligned peak < η."""
+    df = coverage_frame(coverage)
+    rows = []
+    for _, r in df.iterrows():
+        rows.append([str(int(r["events"])), f"{float(r['events_per_demo']):.1f}",
+                     f"{int(r['retained'])}/{int(r['total'])} ({float(r['percent']):.1f} %)",
+                     str(int(r["demos_covered"])) + (f"/{int(r['demos_total'])}" if "demos_total" in r else ""),
+                     str(int(r["peak_below_eta"]))])
+    return pd.DataFrame(rows, index=df.index, columns=["Events", "Events / demo", "Retained frames",
+                                                       "Demos covered", "Peak < η"])
+
+
+def markdown_table(df: pd.DataFrame) -> str:
+    """A GitHub pipe table of ``df`` (index as the first column)."""
+    head = [df.index.name or ""] + [str(c) for c in df.columns]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] + ["---:"] * len(df.columns)) + "|"]
+    for idx, row in df.iterrows():
+        lines.append("| " + " | ".join([str(idx)] + [str(v) for v in row]) + " |")
+    if df.empty:
+        lines.append("| " + " | ".join([MISSING] * len(head)) + " |")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def distance_curves(trials_df: pd.DataFrame, task: str, cfg: ReportConfig = ReportConfig()) -> dict[str, pd.DataFrame]:
+    """Per policy, mean and standard error over trials of the palm-to-object 3-D distance at
+    each step (time from trial start; trials that stopped early drop out of later steps)."""
+    df = trials_df
+    if "split" in df.columns:
+        df = df[df["split"] == cfg.primary_split]
+    df = df[(df["task"] == task) & (df["seed"] == cfg.primary_seed)]
+    out = {}
+    for p in cfg.main_policies:
+        g = df[df["policy"] == p]
+        if g.empty:
+            continue
+        d = np.linalg.norm(g[["palm_x", "palm_y", "palm_z"]].to_numpy() - g[["obj_x", "obj_y", "obj_z"]].to_numpy(), axis=1)
+        t = g["time"] - g.groupby("trial")["time"].transform("min")
+        agg = pd.DataFrame({"step": g["step"].to_numpy(), "t": t.to_numpy(), "d": d}).groupby("step")
+        mean, n = agg["d"].mean(), agg["d"].count()
+        se = (agg["d"].std(ddof=1) / np.sqrt(n)).fillna(0.0)
+        out[p] = pd.DataFrame({"time": agg["t"].mean(), "mean": mean, "se": se, "n": n})
+    return out
+
+
+def plot_distance_over_time(trials_df: pd.DataFrame, task: str, cfg: ReportConfig = ReportConfig()):
+    """Paper Fig. 4a: mean palm-origin-to-object distance over time per policy, one standard
+    error shaded, the reach radius (dashed) and the end of the reach window (dotted)."""
+    fig, ax = plt.subplots(figsize=(5.0, 3.2))
+    for p, c in distance_curves(trials_df, task, cfg).items():
+        line, = ax.plot(c["time"], 1000 * c["mean"], label=_label(p))
+        ax.fill_between(c["time"], 1000 * (c["mean"] - c["se"]), 1000 * (c["mean"] + c["se"]),
+                        color=line.get_color(), alpha=0.25, linewidth=0)
+    ax.axhline(1000 * cfg.eval.reach_radius, color="k", linestyle="--", linewidth=1)
+    ax.axvline(cfg.eval.reach_window, color="k", linestyle=":", linewidth=1)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("palm-to-object distance (mm)")
+    ax.set_title(f"{task}: approach")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_closest_offsets(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportConfig()):
+    """Paper Fig. 4b: horizontal palm offsets (palm minus object, mm) at closest 3-D approach,
+    one panel per policy, with 150 / 300 mm rings; filled markers are trials within reach."""
+    s = _split(summary, cfg.primary_split, cfg)
+    fig, axes = plt.subplots(1, len(cfg.main_policies), figsize=(3.0 * len(cfg.main_policies), 3.4),
+                             sharex=True, sharey=True, squeeze=False, layout="constrained")
+    lim = 1000 * max(cfg.rings_m) * 1.3
+    for ax, p in zip(axes[0], cfg.main_policies):
+        g = s[(s["task"] == task) & (s["policy"] == p) & (s["seed"] == cfg.primary_seed)] if not s.empty else s
+        for r in cfg.rings_m:
+            ax.add_patch(plt.Circle((0, 0), 1000 * r, fill=False, color="0.5", linestyle="--", linewidth=1))
+        if not g.empty:
+            hit = g["reach"].astype(bool).to_numpy()
+            x, y = 1000 * g["off_x"].to_numpy(), 1000 * g["off_y"].to_numpy()
+            ax.scatter(x[hit], y[hit], s=14, label="reached")
+            ax.scatter(x[~hit], y[~hit], s=14, facecolors="none", edgecolors="C3", label="not reached")
+            lim = max(lim, 1.1 * float(np.max(np.hypot(x, y))))
+        ax.set_title(f"{_label(p)} ({len(g)})", fontsize=9)
+        ax.set_aspect("equal")
+        ax.set_xlabel("Δx (mm)")
+    for ax in axes[0]:
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+    axes[0][0].set_ylabel("Δy (mm)")
+    fig.suptitle(f"{task}: palm offset at closest approach", fontsize=10)
+    return fig
+
+
+def project_points(points, intrinsics, extrinsic) -> tuple[np.ndarray, np.ndarray]:
+    """Pinhole projection of world points (N,3) into the image: camera = inv(extrinsic)
+    (extrinsic is camera-to-base, OpenCV axes), pixel = K p / z. Returns ``uv (N,2)`` and
+    ``in_front (N,)`` (z > 0)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    k = np.asarray(intrinsics, dtype=np.float64)
+    e = np.asarray(extrinsic, dtype=np.float64)
+    if k.shape != (3, 3) or e.shape != (4, 4):
+        raise ValueError(f"attention example: fields 'intrinsics'/'extrinsic': expected (3,3)/(4,4), got {k.shape}/{e.shape}")
+    cam = (np.linalg.inv(e) @ np.c_[p, np.ones(len(p))].T).T[:, :3]
+    front = cam[:, 2] > 1e-9
+    z = np.where(front, cam[:, 2], 1.0)
+    uv = (k @ (cam / z[:, None]).T).T[:, :2]
+    return uv, front
+
+
+def plot_attention_overlay(rgb, intrinsics, extrinsic, camera_points, weights, object_position,
+                           centroid=None, peak=None, title: str | None = None):
+    """Paper Fig. 5: attention before touch on one rollout frame. The camera points are
+    projected onto the RGB frame and drawn as a heat overlay coloured (and sized) by their
+    attention weight; the object (geometric centre, independent of the head), the
+    highest-weight point and the centroid are marked; the title gives peak/centroid errors."""
+    img = np.asarray(rgb)
+    w = np.asarray(weights, dtype=np.float64).reshape(-1)
+    pts = np.asarray(camera_points, dtype=np.float64).reshape(-1, 3)
+    if w.shape[0] != pts.shape[0]:
+        raise ValueError(f"attention example: field 'weights': expected ({pts.shape[0]},), got {w.shape}")
+    obj = np.asarray(object_position, dtype=np.float64).reshape(3)
+    peak = pts[int(np.argmax(w))] if peak is None else np.asarray(peak, dtype=np.float64).reshape(3)
+    centroid = (w[:, None] * pts).sum(0) / max(w.sum(), 1e-12) if centroid is None else np.asarray(centroid, dtype=np.float64).reshape(3)
+    fig, ax = plt.subplots(figsize=(5.0, 5.0 * img.shape[0] / max(img.shape[1], 1)), layout="constrained")
+    ax.imshow(img)
+    uv, front = project_points(pts, intrinsics, extrinsic)
+    order = np.argsort(w[front])
+    wn = w[front][order] / max(float(w.max()), 1e-12)
+    sc = ax.scatter(uv[front][order, 0], uv[front][order, 1], c=w[front][order], cmap="inferno",
+                    s=4 + 60 * wn, alpha=0.35 + 0.6 * wn)
+    fig.colorbar(sc, ax=ax, fraction=0.046, pad=0.02, label="attention weight")
+    for pos, marker, color, lab in ((obj, "+", "cyan", "object"), (peak, "x", "lime", "peak"),
+                                    (centroid, "o", "white", "centroid")):
+        (uv1,), (f,) = project_points(pos[None], intrinsics, extrinsic)
+        if f:
+            ax.scatter([uv1[0]], [uv1[1]], marker=marker, s=80, color=color if marker != "o" else "none",
+                       edgecolors=color if marker == "o" else None, linewidths=1.5, label=lab)
+    ax.set_xlim(0, img.shape[1])
+    ax.set_ylim(img.shape[0], 0)
+    ax.axis("off")
+    ax.legend(fontsize=7, loc="lower right")
+    err = f"peak {1000 * np.linalg.norm(peak - obj):.0f} mm / centroid {1000 * np.linalg.norm(centroid - obj):.0f} mm"
+    ax.set_title(f"{title + ': ' if title else ''}{err}", fontsize=9)
+    return fig
+
+
+def plot_coverage(coverage):
+    """Label coverage (paper §IV-C): retained-frame percentage per task, annotated with
+    events per demonstration and retained/total frames."""
+    df = coverage_frame(coverage)
+    fig, ax = plt.subplots(figsize=(4.0, 3.0))
+    x = np.arange(len(df))
+    ax.bar(x, df["percent"].astype(float).to_numpy())
+    for i, (_, r) in enumerate(df.iterrows()):
+        ax.text(i, float(r["percent"]), f"{int(r['retained'])}/{int(r['total'])}\n{float(r['events_per_demo']):.1f} ev/demo",
+                ha="center", va="bottom", fontsize=7)
+    ax.set_xticks(x, [str(t) for t in df.index])
+    ax.set_ylabel("supervised frames (%)")
+    ax.set_ylim(0, max(100.0, float(df["percent"].max()) * 1.2) if len(df) else 100.0)
+    ax.set_title("label coverage")
+    fig.tight_layout()
+    return fig
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> Path:
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def _save_fig(fig, path: Path, dpi: int) -> Path:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    return _atomic_write_bytes(path, buf.getvalue())
+
+
+def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | os.PathLike = "reports",
+                  config: ReportConfig | None = None, attention_example: dict | None = None) -> dict:
+    """Render every table and figure into ``out_dir`` (Markdown ``report.md``, one CSV per
+    table, PNG figures) and return ``{"markdown": str, "files": [str]}``."""
+    cfg = config or ReportConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files: list[Path] = []
+    summary = _summary(trials_df, cfg)
+    has_log = trials_df is not None and not trials_df.empty
+    slopes = ev.tracking_slopes(summary, cfg.eval) if not summary.empty else pd.DataFrame(
+        columns=["task", "policy", "seed", "axis", "beta", "ci_low", "ci_high"])
+    att = ev.attention_error_summary(trials_df, cfg.eval) if has_log and all(
+        c in trials_df for c in ev.ATTENTION_COLUMNS) else pd.DataFrame(
+        columns=["task", "policy", "seed", "centroid_median", "peak_median", "n_frames", "n_trials"])
+
+    tables = [
+        ("table2_reach_success", "Table II: reach and success", table_reach_success(summary, cfg)),
+        ("table3_slopes", "Table III: tracking slopes β with 95 % bootstrap intervals over placements",
+         table_slopes(slopes, cfg)),
+        ("table6_controls", "Table VI: three-seed controls, counts ordered by training seed "
+         + "/".join(map(str, cfg.seeds)), table_controls(summary, cfg)),
+        ("table_heldout", "Held-out interaction (in-hull placements)", table_heldout(summary, cfg)),
+        ("table_approach", "Approach: minimum fingertip distance (first 12 s) and failure phase",
+         table_approach(summary, cfg)),
+        ("table_attention", "Attention localisation before first tactile activation (first 9 s)",
+         table_attention(att, cfg)),
+        ("table_coverage", "Label coverage", table_coverage(coverage)),
+    ]
+    md = ["# TACIT: closed-loop results from our runs", ""]
+    if has_log:
+        n_trials = len(summary)
+        md += [f"{n_trials} trials; primary seed {cfg.primary_seed}; '{MISSING}' marks a policy, seed or task not run.", ""]
+    else:
+        md += [f"No trial logs were given; every cell is '{MISSING}'.", ""]
+    for name, title, tab in tables:
+        csv = tab.to_csv().encode()
+        files.append(_atomic_write_bytes(out / f"{name}.csv", csv))
+        md += [f"## {title}", "", markdown_table(tab), ""]
+
+    figs = []
+    if has_log:
+        for task in _tasks(trials_df, cfg):
+            if (trials_df["task"] == task).any():
+                figs.append((f"fig_distance_{task}.png", f"{task}: mean palm-to-object distance",
+                             plot_distance_over_time(trials_df, task, cfg)))
+                figs.append((f"fig_offsets_{task}.png", f"{task}: palm offsets at closest approach",
+                             plot_closest_offsets(summary, task, cfg)))
+        files.append(_atomic_write_bytes(out / "trial_summary.csv", summary.to_csv(index=False).encode()))
+    if coverage is not None and len(coverage_frame(coverage)):
+        figs.append(("fig_coverage.png", "label coverage", plot_coverage(coverage)))
+    if attention_example is not None:
+        e = attention_example
+        title = f"t = {float(e['time']):.1f} s" if "time" in e else None
+        figs.append(("fig_attention.png", "attention before touch",
+                     plot_attention_overlay(e["rgb"], e["intrinsics"], e["extrinsic"], e["camera_points"],
+                                            e["weights"], e["object_position"], e.get("centroid"), e.get("peak"), title)))
+    if figs:
+        md += ["## Figures", ""]
+    for fname, caption, fig in figs:
+        files.append(_save_fig(fig, out / fname, cfg.dpi))
+        md += [f"![{caption}]({fname})", ""]
+    text = "\n".join(md)
+    files.append(_atomic_write_bytes(out / "report.md", text.encode()))
+    return {"markdown": text, "files": [str(f) for f in files]}

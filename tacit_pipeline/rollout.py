@@ -1,0 +1,284 @@
+"""Closed-loop rollouts of a policy in the simulator, logged for the diagnostics (§IV-D).
+
+``run_trial`` runs one trial and returns its trial log (one row per logged frame, schema
+in ``docs/INTERFACES.md``); ``run_trials`` runs the paper's design of five placements x
+two trials x three sessions = 30 trials; ``write_parquet_atomic`` stores a log.
+
+Everything is injected: ``env`` follows ``sim.env.SimEnv`` (``calibration()``,
+``reset(placement, seed)``, ``step(action)``, ``success()``, ``object_position()``, ``fps``),
+``obs_builder(frame, calib) -> dict`` builds the policy inputs (bind
+``observation.observation_from_frame``'s config with ``functools.partial``), and
+``policy(obs_batch) -> dict`` returns ``action (1, 20, D)`` and, for the TACIT family,
+``attention_centroid / attention_peak (1, arms, 3)``.
+
+Control loop (paper §III-B/§IV-C): one observation conditions 20 predicted steps; the
+first ``n_action_steps`` (10) are executed, then the policy is called again on the newest
+frame. Diffusion noise is redrawn at every call: each trial owns a seeded
+``torch.Generator`` that advances from call to call (passed as ``generator=`` when the
+policy names a ``generator`` parameter; otherwise the global torch RNG is seeded for the trial inside
+``torch.random.fork_rng`` so the caller's RNG state is left untouched).
+
+Early stop: once ``env.success()`` reports True the task criterion has held for its
+required consecutive steps, so trial-level success is decided and the remaining horizon
+cannot change it; with ``stop_on_success`` (default) the trial ends there. Metrics that
+use a window (reach, fingertip distance in the first 12 s) then see the frames up to that
+point, which already contain the arrival.
+
+Logged per frame, nothing from the policy's future: the trial keys, ``step``, ``time``,
+palm origin, object position, the three sensed fingertip centres, ``tactile_now`` (any
+valid taxel depth below 8.5 mm in this frame), ``tactile_active`` (activation seen in this
+frame or before, as INTERFACES.md defines it), ``replan`` (the policy was called on this
+frame), attention centroid/peak of arm 0 on replanning frames (NaN elsewhere and for
+policies without attention), and the trial-level ``success``.
+"""
+from __future__ import annotations
+
+import inspect
+import os
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+import torch
+
+AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """Closed-loop protocol (paper §IV-C, §IV-D; "ours" where the paper leaves it open)."""
+
+    horizon_s: float = 30.0  # policy-execution horizon (paper)
+    fps: float = 20.0  # control rate (paper: hardware 20 Hz)
+    n_action_steps: int = 10  # executed actions per policy call before replanning (paper)
+    placements: tuple[int, ...] = (0, 1, 2, 3, 4)  # evaluated placement regions (paper: five)
+    trials_per_placement: int = 2  # per session (paper)
+    session_seeds: tuple[int, ...] = (0, 1, 42)  # one per session (paper's evaluation seeds)
+    active_depth: float = 0.0085  # m, taxel activation depth (paper)
+    sensed_tips: tuple[int, ...] = (0, 1, 2)  # fingertip_poses rows of thumb, index, middle
+    stop_on_success: bool = True  # end the trial once success is decided (ours)
+
+    @property
+    def n_steps(self) -> int:
+        """Actions executed over the horizon (600 at 30 s x 20 Hz)."""
+        return int(round(self.horizon_s * self.fps))
+
+
+def trial_seed(session_seed: int, placement_index: int, rep: int, stream: int = 0) -> int:
+    """Deterministic per-trial seed (ours): ``stream`` 0 = env reset (placement jitter),
+    1 = diffusion-noise generator; drawn from ``np.random.SeedSequence``."""
+    ss = np.random.SeedSequence([int(session_seed), int(placement_index), int(rep), int(stream)])
+    return int(ss.generate_state(1, dtype=np.uint32)[0])
+
+
+def _to_batch(obs: dict) -> dict:
+    out = {}
+    for k, v in obs.items():
+        t = v if isinstance(v, torch.Tensor) else torch.as_tensor(np.asarray(v))
+        if t.is_floating_point():
+            t = t.to(torch.float32)
+        out[k] = t.unsqueeze(0)
+    return out
+
+
+def _numpy(x) -> np.ndarray:
+    if isinstance(x, torch.Tensor):
+        return x.detach().cpu().numpy()
+    return np.asarray(x)
+
+
+def _accepts_generator(policy) -> bool:
+    """True when the policy callable (or an ``nn.Module``'s ``forward``) names a
+    ``generator`` parameter; ``**kwargs`` alone does not count."""
+    fn = policy.forward if isinstance(policy, torch.nn.Module) else policy
+    try:
+        return "generator" in inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def tactile_now(frame: dict, config: RolloutConfig = RolloutConfig()) -> bool:
+    """Tactile activation in this frame (paper §IV-D): any taxel depth below the
+    activation depth (8.5 mm) on a valid sensor stream."""
+    depth = np.asarray(frame["tactile/depth"], dtype=np.float64)
+    valid = np.asarray(frame.get("tactile/valid", np.ones(depth.shape[0], bool)), dtype=bool)
+    return bool(np.any(depth[valid] < config.active_depth))
+
+
+def _frame_row(frame: dict, obj: np.ndarray, config: RolloutConfig) -> dict:
+    palm = np.asarray(frame["robot/palm_pose"], dtype=np.float64)[0, :3, 3]
+    tips = np.asarray(frame["robot/fingertip_poses"], dtype=np.float64)[list(config.sensed_tips), :3, 3]
+    row = {"time": float(frame["time"])}
+    row.update({f"palm_{a}": palm[i] for i, a in enumerate(AXES)})
+    row.update({f"obj_{a}": obj[i] for i, a in enumerate(AXES)})
+    for k in range(tips.shape[0]):
+        row.update({f"tip{k}_{a}": tips[k, i] for i, a in enumerate(AXES)})
+    return row
+
+
+def _attention(out: dict) -> dict:
+    row = {}
+    for key, name in (("attention_centroid", "centroid"), ("attention_peak", "peak")):
+        v = _numpy(out[key]).reshape(-1, 3)[0] if key in out else np.full(3, np.nan)
+        row.update({f"attn_{name}_{a}": float(v[i]) for i, a in enumerate(AXES)})
+    return row
+
+
+def _nan_attention() -> dict:
+    return {f"attn_{n}_{a}": np.nan for n in ("centroid", "peak") for a in AXES}
+
+
+def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed: int,
+              meta: dict | None = None, config: RolloutConfig = RolloutConfig(),
+              on_step: Callable | None = None) -> pd.DataFrame:
+    """Run one closed-loop trial and return its trial log (paper §IV-D).
+
+    Args: ``env`` (SimEnv-like), ``policy(obs_batch) -> dict``, ``obs_builder(frame, calib)
+    -> dict``, ``placement`` passed to ``env.reset``, ``seed`` the env reset seed (placement
+    jitter) and the noise-generator seed, ``meta`` constant columns (``task, policy, seed``
+    = training seed, ``trial, session``, optional ``split``), ``on_step(step, frame, obs,
+    out)`` an optional hook called on every logged frame, with the policy input and output
+    on replanning frames and ``None, None`` elsewhere (e.g. ``AttentionRecorder``).
+    Returns one row per logged frame: the reset frame (step 0) and the frame after each
+    executed action, up to ``horizon_s`` or early success.
+    """
+    meta = dict(meta or {})
+    fps = float(getattr(env, "fps", config.fps))
+    if abs(fps - config.fps) > 1e-9:
+        raise ValueError(f"trial placement {placement}: field 'fps': expected env fps {config.fps}, got {fps}")
+    if config.n_action_steps < 1:
+        raise ValueError(f"field 'n_action_steps': expected >= 1, got {config.n_action_steps}")
+    calib = env.calibration()
+    gen = torch.Generator().manual_seed(int(seed))
+    pass_gen = _accepts_generator(policy)
+    if callable(getattr(policy, "reset", None)):
+        policy.reset()
+
+    rows: list[dict] = []
+    seen = False
+    success = False
+    with torch.random.fork_rng(devices=[]), torch.inference_mode():
+        if not pass_gen:
+            torch.manual_seed(int(seed))
+        frame = env.reset(placement, int(seed))
+        chunk: np.ndarray | None = None
+        used = 0
+        for step in range(config.n_steps + 1):
+            row = _frame_row(frame, np.asarray(env.object_position(), dtype=np.float64), config)
+            now = tactile_now(frame, config)
+            seen = seen or now
+            row.update(step=step, tactile_now=now, tactile_active=seen)
+            last = step == config.n_steps or (config.stop_on_success and success)
+            if not last and (chunk is None or used >= config.n_action_steps):
+                obs = obs_builder(frame, calib)
+                out = policy(_to_batch(obs), generator=gen) if pass_gen else policy(_to_batch(obs))
+                chunk = _numpy(out["action"])
+                if chunk.ndim != 3 or chunk.shape[0] != 1 or chunk.shape[1] < config.n_action_steps:
+                    raise ValueError(f"trial placement {placement}: field 'action': expected (1, >= "
+                                     f"{config.n_action_steps}, D), got {chunk.shape}")
+                used = 0
+                row.update(replan=True, **_attention(out))
+            else:
+                obs = out = None
+                row.update(replan=False, **_nan_attention())
+            if on_step is not None:
+                on_step(step, frame, obs, out)
+            rows.append(row)
+            if last:
+                break
+            frame = env.step(np.asarray(chunk[0, used], dtype=np.float64))
+            used += 1
+            success = success or bool(env.success())
+
+    df = pd.DataFrame(rows)
+    for k, v in meta.items():
+        df[k] = v
+    df["placement"] = placement
+    df["reset_seed"] = int(seed)
+    df["success"] = success
+    lead = [c for c in ("task", "split", "policy", "seed", "trial", "placement", "session") if c in df]
+    return df[lead + [c for c in df.columns if c not in lead]]
+
+
+class AttentionRecorder:
+    """``on_step`` hook that keeps one replanning frame for the attention-before-touch figure
+    (paper Fig. 5): the first frame at or after ``at_time`` seconds with attention weights
+    and no tactile activation yet. ``example`` is then a dict for
+    ``report.render_report(attention_example=...)``: ``rgb, intrinsics, extrinsic,
+    camera_points (n_camera, 3), weights (n_camera,), object_position, centroid, peak, time``.
+    Camera points are the first ``n_camera`` rows of ``obs["point_cloud"]`` (INTERFACES.md)."""
+
+    def __init__(self, env, n_camera: int = 600, at_time: float = 4.0,
+                 config: RolloutConfig = RolloutConfig()):
+        self.env, self.n_camera, self.at_time, self.config = env, n_camera, at_time, config
+        self.example: dict | None = None
+        self._touched = False
+
+    def __call__(self, step: int, frame: dict, obs: dict, out: dict) -> None:
+        self._touched = self._touched or tactile_now(frame, self.config)
+        if self.example is not None or self._touched or out is None or "attention_weights" not in out:
+            return
+        if float(frame["time"]) < self.at_time:
+            return
+        calib = self.env.calibration()
+        cloud = _numpy(obs["point_cloud"])
+        self.example = {
+            "rgb": np.asarray(frame["camera/rgb"]), "intrinsics": np.asarray(calib["intrinsics"]),
+            "extrinsic": np.asarray(calib["extrinsic"]), "camera_points": cloud[: self.n_camera, :3].copy(),
+            "weights": _numpy(out["attention_weights"]).reshape(-1, self.n_camera)[0].copy(),
+            "object_position": np.asarray(self.env.object_position(), dtype=np.float64),
+            "centroid": _numpy(out["attention_centroid"]).reshape(-1, 3)[0].copy() if "attention_centroid" in out else None,
+            "peak": _numpy(out["attention_peak"]).reshape(-1, 3)[0].copy() if "attention_peak" in out else None,
+            "time": float(frame["time"]), "step": int(step),
+        }
+
+
+def run_trials(env_factory: Callable, policy: Callable, obs_builder: Callable, meta: dict | None = None,
+               config: RolloutConfig = RolloutConfig(), progress: Callable | None = None,
+               on_step: Callable | None = None) -> pd.DataFrame:
+    """Run the paper's trial design (§IV-D): for each session (one seed each), every
+    placement ``trials_per_placement`` times: 5 x 2 x 3 = 30 trials per policy and task.
+
+    ``env_factory()`` builds one env per session (``reset`` re-initialises it per trial);
+    the per-trial reset and noise seeds come from ``trial_seed(session_seed, placement
+    index, rep)``. ``trial`` numbers trials 0..N-1 in run order. ``progress(done, total,
+    info)`` is called after each trial with ``info`` = trial keys and ``success``.
+    """
+    meta = dict(meta or {})
+    total = len(config.session_seeds) * len(config.placements) * config.trials_per_placement
+    logs, done = [], 0
+    for session, sseed in enumerate(config.session_seeds):
+        env = env_factory()
+        for pi, placement in enumerate(config.placements):
+            for rep in range(config.trials_per_placement):
+                m = dict(meta, trial=done, session=session, eval_seed=int(sseed))
+                df = run_trial(env, policy, obs_builder, placement, trial_seed(sseed, pi, rep), m,
+                               config, on_step=on_step)
+                logs.append(df)
+                done += 1
+                if progress is not None:
+                    progress(done, total, dict(m, placement=placement, success=bool(df["success"].iloc[0])))
+        close = getattr(env, "close", None)
+        if callable(close):
+            close()
+    return pd.concat(logs, ignore_index=True)
+
+
+def write_parquet_atomic(df: pd.DataFrame, path: str | os.PathLike) -> Path:
+    """Write ``df`` to ``path`` as Parquet (pyarrow) via a temporary file and an atomic rename."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    try:
+        pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
