@@ -1,0 +1,160 @@
+"""Policy speed, measured side by side in one run on the same batch and machine.
+
+Figures:
+  train_samples_per_s  - A2 and TACIT training throughput (forward, backward, Adam step) at
+                         batch 16 with the paper's clouds (600 camera + 900 tactile points);
+                         goal: TACIT's step cost <= 1.05 x A2's.
+  replan_ms            - latency of one replan (encode + 10 DDIM steps, batch 1) of the
+                         given profile (goal <= 50 ms on the 2-core CPU) and of the paper profile.
+Timed rounds alternate between the two policies; step cost is the minimum over rounds (the
+median is reported beside it), replan latency the median.
+
+Usage: python -m benchmarks.bench_policies [cpu|paper] [--device auto|cpu|cuda]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+
+import numpy as np
+import torch
+
+from policies import make_policy, policy_config
+from policies.normalizer import fit_stats
+
+
+def synthetic_batch(name: str, profile: str, batch_size: int, seed: int = 0) -> dict:
+    """A batch with the paper's cloud sizes (camera first, then tactile) and Gaussian targets."""
+    cfg = policy_config(name, profile, 1)
+    rng = np.random.default_rng(seed)
+    m, n_tac = cfg.n_camera, cfg.n_tactile_per_arm
+    cloud = np.zeros((batch_size, m + n_tac, 6), np.float32)
+    cloud[:, :m, :3] = rng.uniform(-0.3, 0.3, (batch_size, m, 3)) + [0.5, 0.0, 0.1]
+    cloud[:, :m, 4] = 1.0
+    cloud[:, m:, :3] = rng.uniform(-0.05, 0.05, (batch_size, n_tac, 3)) + [0.4, 0.1, 0.2]
+    cloud[:, m:, 3] = rng.uniform(0, 2, (batch_size, n_tac))
+    cloud[:, m:, 5] = 1.0
+    target = np.exp(-np.sum((cloud[:, None, :m, :3] - cloud[:, None, :1, :3]) ** 2, -1) / (2 * 0.025**2))
+    return {
+        "obs": {"point_cloud": torch.as_tensor(cloud),
+                "dp3_point_cloud": torch.as_tensor(rng.uniform(-0.3, 0.3, (batch_size, 1500, 3)).astype(np.float32)),
+                "agent_pos": torch.as_tensor(rng.normal(size=(batch_size, 23)).astype(np.float32))},
+        "action": torch.as_tensor(rng.normal(size=(batch_size, cfg.horizon, 23)).astype(np.float32)),
+        "attn_target": torch.as_tensor(target.astype(np.float32)),
+        "attn_mask": torch.as_tensor(rng.random((batch_size, 1)) < 0.4),
+    }
+
+
+def _stats(batch: dict) -> dict:
+    pc = batch["obs"]["point_cloud"].numpy()
+    return fit_stats({"agent_pos": batch["obs"]["agent_pos"].numpy(), "action": batch["action"].numpy(),
+                      "point_xyz": pc[..., :3], "force": pc[..., 3:4], "dp3_xyz": batch["obs"]["dp3_point_cloud"].numpy()})
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def _to(batch: dict, device: torch.device) -> dict:
+    return {k: (_to(v, device) if isinstance(v, dict) else v.to(device)) for k, v in batch.items()}
+
+
+def train_step_seconds(names: tuple[str, ...], profile: str, device: torch.device, batch_size: int = 16,
+                       steps: int = 2, rounds: int = 15) -> dict[str, dict[str, float]]:
+    """Seconds per training step of each policy (min and median over rounds), rounds
+    interleaved in alternating order, same batch. The min is the figure least disturbed by
+    other processes on a shared machine."""
+    batch = synthetic_batch("tacit", profile, batch_size)
+    stats = _stats(batch)
+    batch = _to(batch, device)
+    runs = {}
+    for name in names:
+        torch.manual_seed(0)
+        p = make_policy(name, profile).to(device)
+        p.set_normalizer(stats)
+        opt = torch.optim.Adam(p.parameters(), lr=1e-4)
+        runs[name] = (p, opt)
+
+    def step(name: str, k: int) -> float:
+        p, opt = runs[name]
+        g = torch.Generator(device=device).manual_seed(0)
+        _sync(device)
+        t0 = time.perf_counter()
+        for _ in range(k):
+            loss = p.compute_loss(batch, generator=g)["loss"]
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        _sync(device)
+        return (time.perf_counter() - t0) / k
+
+    for name in names:
+        step(name, 2)  # warm-up
+    times = {name: [] for name in names}
+    for r in range(rounds):
+        order = names if r % 2 == 0 else tuple(reversed(names))
+        for name in order:
+            times[name].append(step(name, steps))
+    return {name: {"min": min(v), "median": statistics.median(v)} for name, v in times.items()}
+
+
+def replan_ms(profile: str, device: torch.device, reps: int = 10, name: str = "tacit") -> float:
+    """Median milliseconds of one ``predict_action`` (encode + DDIM steps) at batch 1."""
+    batch = synthetic_batch(name, profile, 1)
+    torch.manual_seed(0)
+    p = make_policy(name, profile).to(device).eval()
+    p.set_normalizer(_stats(batch))
+    obs = _to(batch, device)["obs"]
+    p.predict_action(obs)  # warm-up
+    out = []
+    for _ in range(reps):
+        _sync(device)
+        t0 = time.perf_counter()
+        p.predict_action(obs)
+        _sync(device)
+        out.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(out)
+
+
+def run(profile: str = "cpu", device: str = "auto", paper_reps: int = 3) -> dict:
+    dev = torch.device("cuda" if device == "auto" and torch.cuda.is_available() else ("cpu" if device == "auto" else device))
+    timing = train_step_seconds(("a2_vt_fusion", "tacit"), profile, dev)
+    sec = {k: v["min"] for k, v in timing.items()}
+    bs = 16
+    result = {
+        "device": str(dev) if dev.type == "cpu" else torch.cuda.get_device_name(dev),
+        "threads": torch.get_num_threads(),
+        "profile": profile,
+        "train_step_s": timing,
+        "train_samples_per_s": {k: bs / v for k, v in sec.items()},
+        "tacit_over_a2_step_cost": sec["tacit"] / sec["a2_vt_fusion"],
+        "tacit_over_a2_step_cost_median": timing["tacit"]["median"] / timing["a2_vt_fusion"]["median"],
+        f"replan_ms_{profile}": replan_ms(profile, dev),
+    }
+    if profile != "paper":
+        result["replan_ms_paper"] = replan_ms("paper", dev, reps=paper_reps)
+    print(f"policies on {result['device']} ({result['threads']} threads), profile {profile}, batch {bs}:")
+    for k, v in result["train_samples_per_s"].items():
+        print(f"  train {k:<14} {v:8.1f} samples/s  ({sec[k] * 1e3:.1f} ms/step min, "
+              f"{timing[k]['median'] * 1e3:.1f} median)")
+    print(f"  TACIT / A2 step cost  {result['tacit_over_a2_step_cost']:.3f} min-based, "
+          f"{result['tacit_over_a2_step_cost_median']:.3f} median-based  (goal <= 1.05)")
+    for key in (k for k in result if k.startswith("replan_ms")):
+        print(f"  {key:<22} {result[key]:8.1f} ms  (batch 1, 10 DDIM steps)")
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("profile", nargs="?", default="cpu", choices=["cpu", "paper"])
+    ap.add_argument("--device", default="auto")
+    args = ap.parse_args(argv)
+    run(args.profile, args.device)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,201 @@
+"""Every knob of the five policies (§III-B, §IV-C) and of their training loop, in one place.
+
+``PolicyConfig`` holds the architecture (backbone, attention head, diffusion schedule);
+``TrainConfig`` holds the optimiser, budget, EMA and checkpointing, and nests the
+``PolicyConfig`` of its profile. Two profiles exist: ``paper`` (DP3's UNet widths and the
+paper's 3000 x 500 budget) and ``cpu`` (a narrower UNet and a budget of minutes on a laptop).
+Values marked "paper" are the paper's (SPEC §4); the others are DP3's defaults or ours.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+POLICY_NAMES = ("a1_dp3", "a2_vt_fusion", "a2_5_attention_unsupervised", "tacit", "tacit_contact")
+PROFILES = ("paper", "cpu")
+
+# What distinguishes the five policies (paper §IV-C, Table I).
+VARIANTS: dict[str, dict] = {
+    "a1_dp3": dict(cloud_key="dp3_point_cloud", point_channels=3, use_attention=False, lambda_att=0.0,
+                   target_source="none"),
+    "a2_vt_fusion": dict(cloud_key="point_cloud", point_channels=6, use_attention=False, lambda_att=0.0,
+                         target_source="none"),
+    "a2_5_attention_unsupervised": dict(cloud_key="point_cloud", point_channels=6, use_attention=True,
+                                        lambda_att=0.0, target_source="tacit"),
+    "tacit": dict(cloud_key="point_cloud", point_channels=6, use_attention=True, lambda_att=0.05,
+                  target_source="tacit"),
+    "tacit_contact": dict(cloud_key="point_cloud", point_channels=6, use_attention=True, lambda_att=0.05,
+                          target_source="contact"),
+}
+
+
+@dataclass
+class PolicyConfig:
+    """Architecture of one policy. Resolve a named variant with ``policy_config``."""
+
+    name: str = "tacit"
+    arms: int = 1
+    # --- inputs (paper §IV-C, SPEC §4) ---
+    joints_per_arm: int = 23  # paper: 7 arm joints + 16 LEAP hand joints
+    n_camera: int = 600  # paper: camera points of A2 / TACIT (shared by both hands)
+    n_tactile_per_arm: int = 900  # paper: 3 x 300 tactile points per hand
+    a1_points_single: int = 1500  # paper: A1 camera points, one arm
+    a1_points_bimanual: int = 2400  # paper: A1 camera points, handover
+    cloud_key: str = "point_cloud"  # which observation cloud feeds the encoder
+    point_channels: int = 6  # x, y, z, force, visual_mask, tactile_mask
+    visual_mask_channel: int = 4
+    force_channel: int = 3
+    # --- DP3 PointNet encoder ---
+    pointnet_hidden: tuple[int, ...] = (64, 128, 256)  # DP3
+    encoder_dim: int = 64  # paper / DP3 encoder_output_dim
+    # --- attention head (paper §III-B) ---
+    use_attention: bool = True
+    attn_hidden: tuple[int, ...] = (64, 64)  # paper: phi 6 -> 64 -> 64 -> 1
+    attn_temperature: float = 1.0  # paper: tau = 1
+    attn_summary_dim: int = 8  # [p_bar (6), rho, H]
+    attn_feature_dim: int = 16  # paper: g: 8 -> 16
+    lambda_att: float = 0.05  # paper
+    target_source: str = "tacit"  # "tacit" (pre-contact), "contact" (TACIT-contact), "none"
+    # --- horizon (paper §IV-C) ---
+    n_obs_steps: int = 1
+    horizon: int = 20
+    n_action_steps: int = 10
+    # --- conditional UNet (DP3 / diffusion_policy ConditionalUnet1D) ---
+    down_dims: tuple[int, ...] = (512, 1024, 2048)  # DP3 default
+    diffusion_step_embed_dim: int = 128  # DP3 default
+    kernel_size: int = 5  # DP3 default
+    n_groups: int = 8  # DP3 default
+    # --- DDIM (paper: 100 training, 10 inference steps; the rest DP3's scheduler config) ---
+    num_train_timesteps: int = 100
+    num_inference_steps: int = 10
+    beta_start: float = 0.0001
+    beta_end: float = 0.02
+    beta_schedule: str = "squaredcos_cap_v2"
+    clip_sample: bool = True
+    set_alpha_to_one: bool = True
+    steps_offset: int = 0
+    prediction_type: str = "sample"
+    # --- normaliser ---
+    norm_eps: float = 1e-4  # ranges below this are treated as constant
+
+    @property
+    def state_dim(self) -> int:
+        return self.joints_per_arm * self.arms
+
+    @property
+    def action_dim(self) -> int:
+        return self.joints_per_arm * self.arms
+
+    @property
+    def n_points(self) -> int:
+        """Points of the encoder's cloud (camera + tactile, or A1's camera-only cloud)."""
+        if self.cloud_key == "dp3_point_cloud":
+            return self.a1_points_single if self.arms == 1 else self.a1_points_bimanual
+        return self.n_camera + self.n_tactile_per_arm * self.arms
+
+    @property
+    def obs_feature_dim(self) -> int:
+        """z_obs: PointNet encoding + proprioception (87-D for one arm)."""
+        return self.encoder_dim + self.state_dim
+
+    @property
+    def cond_dim(self) -> int:
+        """z = [z_obs, c_1..c_arms] (103-D for one arm with attention), per observation step."""
+        extra = self.attn_feature_dim * self.arms if self.use_attention else 0
+        return (self.obs_feature_dim + extra) * self.n_obs_steps
+
+    def validate(self) -> "PolicyConfig":
+        if self.name not in VARIANTS:
+            raise ValueError(f"policy config: name {self.name!r}: expected one of {POLICY_NAMES}")
+        if self.arms not in (1, 2):
+            raise ValueError(f"policy config {self.name}: arms {self.arms}: expected 1 or 2")
+        if self.cloud_key not in ("point_cloud", "dp3_point_cloud"):
+            raise ValueError(f"policy config {self.name}: cloud_key {self.cloud_key!r}: expected point_cloud or dp3_point_cloud")
+        if self.target_source not in ("tacit", "contact", "none"):
+            raise ValueError(f"policy config {self.name}: target_source {self.target_source!r}: expected tacit, contact or none")
+        if self.use_attention and self.point_channels != 6:
+            raise ValueError(f"policy config {self.name}: point_channels {self.point_channels}: attention needs 6")
+        factor = 2 ** (len(self.down_dims) - 1)
+        if self.horizon % factor:
+            raise ValueError(f"policy config {self.name}: horizon {self.horizon}: expected a multiple of {factor}")
+        if self.n_action_steps > self.horizon:
+            raise ValueError(f"policy config {self.name}: n_action_steps {self.n_action_steps}: expected <= horizon")
+        return self
+
+
+@dataclass
+class TrainConfig:
+    """Training loop knobs; ``policy`` is the architecture of the same profile."""
+
+    profile: str = "cpu"
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    batch_size: int = 16  # paper
+    lr: float = 1e-4  # paper (Adam)
+    betas: tuple[float, float] = (0.9, 0.999)  # torch Adam defaults (the paper names Adam only)
+    weight_decay: float = 0.0
+    epochs: int = 3000  # paper
+    batches_per_epoch: int = 500  # paper
+    use_ema: bool = True  # DP3 / diffusion_policy EMAModel
+    ema_power: float = 0.75
+    ema_inv_gamma: float = 1.0
+    ema_min: float = 0.0
+    ema_max: float = 0.9999
+    checkpoint_every: int = 5000  # steps; a killed run loses at most this many
+    observe_every: int = 100  # steps per loss-history record / log call
+    max_steps: int | None = None  # overrides epochs x batches_per_epoch when set
+
+    @property
+    def total_steps(self) -> int:
+        return self.max_steps if self.max_steps is not None else self.epochs * self.batches_per_epoch
+
+
+def _paper() -> TrainConfig:
+    return TrainConfig(profile="paper", policy=PolicyConfig(down_dims=(512, 1024, 2048), diffusion_step_embed_dim=128))
+
+
+def _cpu() -> TrainConfig:
+    return TrainConfig(
+        profile="cpu",
+        policy=PolicyConfig(down_dims=(64, 128, 256), diffusion_step_embed_dim=64),
+        epochs=6,
+        batches_per_epoch=250,  # 1500 steps x batch 16: ~5-10 minutes on two shared cores
+        lr=1e-4 * 3,  # ours: the short budget needs a larger step than the paper's 1e-4
+        checkpoint_every=250,
+        observe_every=50,
+    )
+
+
+def profile_config(profile: str) -> TrainConfig:
+    """The ``TrainConfig`` (with its ``PolicyConfig``) of a named profile."""
+    if profile == "paper":
+        return _paper()
+    if profile == "cpu":
+        return _cpu()
+    raise ValueError(f"profile {profile!r}: expected one of {PROFILES}")
+
+
+def policy_config(name: str, profile: str | PolicyConfig = "cpu", arms: int = 1) -> PolicyConfig:
+    """Resolve policy ``name`` over a profile's architecture (a profile name or a ``PolicyConfig``)."""
+    if name not in VARIANTS:
+        raise ValueError(f"policy {name!r}: expected one of {POLICY_NAMES}")
+    base = profile_config(profile).policy if isinstance(profile, str) else profile
+    return dataclasses.replace(base, name=name, arms=int(arms), **VARIANTS[name]).validate()
+
+
+def to_dict(cfg) -> dict:
+    """Plain-dict form of a config (tuples kept), for checkpoints."""
+    return dataclasses.asdict(cfg)
+
+
+def policy_config_from_dict(d: dict) -> PolicyConfig:
+    d = dict(d)
+    for k in ("pointnet_hidden", "attn_hidden", "down_dims"):
+        d[k] = tuple(d[k])
+    return PolicyConfig(**d).validate()
+
+
+def train_config_from_dict(d: dict) -> TrainConfig:
+    d = dict(d)
+    d["policy"] = policy_config_from_dict(d["policy"]) if "policy" in d else PolicyConfig()
+    d["betas"] = tuple(d["betas"])
+    return TrainConfig(**d)
