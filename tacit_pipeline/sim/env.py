@@ -1,0 +1,163 @@
+"""Closed-loop simulated environment (docs/INTERFACES.md, Paper §IV-B, §IV-D).
+
+``SimEnv(task, config)`` wraps one MuJoCo scene with its RGB-D camera and gel tactile
+pads. ``reset`` and ``step`` return frames whose keys are exactly the episode format's
+per-frame array paths, so recorded demonstrations and live policy inputs are the same
+arrays: the scripted expert drives this same ``step``.
+
+Action = 23 joint position targets (7 arm + 16 hand, order in ``robot.JOINT_NAMES``),
+held for ``config.substeps`` physics steps (20 Hz control by default).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from .camera import RayCamera
+from .config import SimConfig
+from .robot import JOINT_NAMES, N_JOINTS, PAD_SITES, SENSED_TIP_SITES, TIP_SITES, home_q, joint_dof_indices, joint_qpos_indices, site_pose
+from .tactile import TactileSensor
+from .tasks import OBJECT_NAMES, build_model, check_task, endpoint_ok, jittered_xy, quasi_static, success_streak
+
+RESET_CLEARANCE = 1e-4  # m the object starts above its resting height (settles during settle_time)
+
+
+class SimEnv:
+    """One simulated task (``"ball"`` or ``"peg"``) in closed loop."""
+
+    def __init__(self, task: str, config: SimConfig | None = None):
+        check_task(task)
+        self.task = task
+        self.config = config or SimConfig()
+        c = self.config
+        if c.timestep <= 0 or c.substeps < 1:
+            raise ValueError(f"sim {task}: field timestep/substeps: expected > 0 and >= 1, got {c.timestep}, {c.substeps}")
+        self.model = build_model(task, c)
+        self.data = mujoco.MjData(self.model)
+        self.camera = RayCamera(self.model, dataclasses.replace(c.camera, noise=c.camera.noise and c.noise))
+        tcfg = c.tactile if c.noise else dataclasses.replace(c.tactile, dropout_rate=0.0)
+        self.tactile = TactileSensor(self.model, pad_sites=list(PAD_SITES), tip_sites=list(SENSED_TIP_SITES), config=tcfg)
+        self.object_names = list(OBJECT_NAMES[task])
+        self._qpos = joint_qpos_indices(self.model, JOINT_NAMES)
+        self._dof = joint_dof_indices(self.model, JOINT_NAMES)
+        jid = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, f"{n}_free") for n in self.object_names]
+        self._obj_qpos = np.array([self.model.jnt_qposadr[j] for j in jid])
+        self._obj_dof = np.array([self.model.jnt_dofadr[j] for j in jid])
+        sid = lambda n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, n)  # noqa: E731
+        self._tips = [sid(n) for n in TIP_SITES]
+        self._palm = sid("palm")
+        self._ctrl_lo = self.model.actuator_ctrlrange[:, 0].copy()
+        self._ctrl_hi = self.model.actuator_ctrlrange[:, 1].copy()
+        self._rng = np.random.default_rng(0)
+        self._steps = 0
+        self._streak = 0
+        self._success = False
+        self.placement = -1
+
+    @property
+    def fps(self) -> float:
+        return self.config.fps
+
+    # ------------------------------------------------------------------ calibration
+    def calibration(self) -> dict:
+        """Fixed calibrations of the episode format (camera and tactile)."""
+        return {
+            "intrinsics": self.camera.intrinsics.copy(),
+            "extrinsic": self.camera.extrinsic.copy(),
+            "depth_scale": float(self.camera.depth_scale),
+            "taxel_positions": self.tactile.taxel_positions.copy(),
+            "sensor_to_fingertip": self.tactile.sensor_to_fingertip.copy(),
+        }
+
+    # ------------------------------------------------------------------ state
+    def object_poses(self) -> np.ndarray:
+        """(K, 7) position + quaternion (w, x, y, z) of the movable objects (simulator truth)."""
+        return np.stack([self.data.qpos[a:a + 7] for a in self._obj_qpos]).astype(np.float64)
+
+    def object_position(self) -> np.ndarray:
+        """(3,) position of the task's movable object."""
+        return self.object_poses()[0, :3].copy()
+
+    def object_speed(self) -> float:
+        """Largest linear speed (m/s) among the movable objects."""
+        return float(max(np.linalg.norm(self.data.qvel[a:a + 3]) for a in self._obj_dof))
+
+    def joint_positions(self) -> np.ndarray:
+        return self.data.qpos[self._qpos].copy()
+
+    def palm_pose(self) -> np.ndarray:
+        return site_pose(self.data, self._palm)
+
+    def fingertip_poses(self) -> np.ndarray:
+        """(4, 4, 4) world poses of the thumb, index, middle, ring fingertip frames."""
+        return np.stack([site_pose(self.data, s) for s in self._tips])
+
+    def success(self) -> bool:
+        """Task criterion held ``success_hold_steps`` consecutive steps while quasi-static (latched)."""
+        return self._success
+
+    # ------------------------------------------------------------------ loop
+    def reset(self, placement, seed: int) -> dict:
+        """Robot at home with the hand open, object in placement region ``placement`` (index
+        0..4 or an explicit (2,) xy such as a ``tasks.HELDOUT`` row, recorded as placement -1)
+        with seeded jitter; returns the first frame."""
+        c = self.config
+        rng = np.random.default_rng([int(seed), 0])
+        mujoco.mj_resetData(self.model, self.data)
+        q = home_q(c.robot)
+        self.data.qpos[self._qpos] = q
+        self.data.ctrl[:] = q
+        xy = jittered_xy(self.task, placement, rng, c.task)
+        a = self._obj_qpos[0]
+        z = c.task.ball_radius if self.task == "ball" else c.task.peg_half[2]
+        self.data.qpos[a:a + 3] = [xy[0], xy[1], z + RESET_CLEARANCE]
+        self.data.qpos[a + 3:a + 7] = [1.0, 0.0, 0.0, 0.0]
+        mujoco.mj_forward(self.model, self.data)
+        for _ in range(int(round(c.settle_time / c.timestep))):
+            mujoco.mj_step(self.model, self.data)
+        self.placement = int(placement) if np.ndim(placement) == 0 else -1
+        self._rng = np.random.default_rng([int(seed), 1])
+        self.tactile.reset(np.random.default_rng([int(seed), 2]))
+        self._steps = 0
+        self._streak = 0
+        self._success = False
+        self._update_success()
+        return self.frame()
+
+    def step(self, action) -> dict:
+        """Apply 23 joint position targets for one control step; returns the next frame."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (N_JOINTS,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"sim {self.task}: field action: expected ({N_JOINTS},) finite, got shape {a.shape}")
+        self.data.ctrl[:] = np.clip(a, self._ctrl_lo, self._ctrl_hi)
+        for _ in range(self.config.substeps):
+            mujoco.mj_step(self.model, self.data)
+        self._steps += 1
+        self._update_success()
+        return self.frame()
+
+    def _update_success(self) -> None:
+        ok = endpoint_ok(self.task, self.object_poses()[0], self.config.task)
+        still = quasi_static(self.object_speed(), self.config.task)
+        self._streak = success_streak(self._streak, ok, still)
+        if self._streak >= self.config.task.success_hold_steps:
+            self._success = True
+
+    def frame(self) -> dict:
+        """The current per-frame slices of the episode format."""
+        depth, rgb = self.camera.render(self.data, self._rng)
+        t_depth, t_force, t_valid = self.tactile.read(self.data)
+        return {
+            "time": float(self._steps / self.fps),
+            "camera/depth": depth,
+            "camera/rgb": rgb,
+            "tactile/depth": t_depth,
+            "tactile/force": t_force,
+            "tactile/valid": t_valid,
+            "robot/fingertip_poses": self.fingertip_poses(),
+            "robot/palm_pose": self.palm_pose()[None],
+            "robot/state": self.joint_positions().astype(np.float32),
+            "truth/objects": self.object_poses(),
+        }
