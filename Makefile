@@ -21,10 +21,17 @@ $(STAMP): pyproject.toml
 	# torch is pinned to the CPU build (a bare `torch` pulls a multi-GB CUDA build)
 	$(BIN)/python -m pip install -q "torch==2.13.0"
 	$(BIN)/python -m pip install -q -e ".[test]"
-	@mkdir -p $(DAGSTER_HOME) && touch $(STAMP)
+	@touch $(STAMP)
 
-run: env
+$(DAGSTER_HOME)/dagster.yaml:
+	@mkdir -p $(DAGSTER_HOME) && printf 'telemetry:\n  enabled: false\n' > $@
+
+run: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all
+
+# the full study: both tasks, five policies, three training seeds (see README for its time)
+reproduce: env $(DAGSTER_HOME)/dagster.yaml
+	$(BIN)/python -m assets.run_all --plan reproduce
 
 test: env
 	$(BIN)/python -m pytest -q
@@ -32,7 +39,7 @@ test: env
 bench: env
 	$(BIN)/python -m benchmarks.run
 
-dev: env
+dev: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/dagster dev -w dagster_workspace.yaml
 
 validate: env

@@ -14,7 +14,7 @@ from .plots import png_markdown, rgb_depth_figure
 from .resources import TASKS, TacitSettings, write_json_atomic
 
 
-def _sim_config(settings: TacitSettings):
+def sim_config(settings: TacitSettings):
     from tacit_pipeline.sim.config import SimConfig
 
     cfg = SimConfig()
@@ -55,11 +55,12 @@ def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
             out = settings.sim_raw_dir(task)
             context.log.info(f"simulating {settings.n_demos} {task} demonstrations into {out}")
 
-            def progress(i, n, path):
-                context.log.info(f"{task}: episode {i + 1}/{n} written: {Path(path).name}")
+            def on_episode(i, n, path, ep):
+                context.log.info(f"{task}: episode {i + 1}/{n} {Path(path).name}: {ep.n_frames} frames, "
+                                 f"expert success {ep.attrs.get('success')}")
 
             paths = generate_dataset(task, out, n=settings.n_demos, seed=settings.sim_seed,
-                                     config=_sim_config(settings), progress=progress)
+                                     config=sim_config(settings), progress=False, on_episode=on_episode)
             source = "simulator"
         write_json_atomic(settings.manifest_path(task), {"task": task, "source": source,
                                                           "episodes": [str(Path(p).resolve()) for p in paths]})

@@ -25,6 +25,19 @@ class TacitSettings(dg.ConfigurableResource):
     camera_height: int = int(os.environ.get("TACIT_CAMERA_HEIGHT", "240"))
     recorded_dirs: dict[str, str] = {}
     profile: str = os.environ.get("TACIT_PROFILE", "cpu")
+    # workspace crop of the camera clouds (world, m). Default: the simulator's table workspace,
+    # cropped above the table top (z = 0) by more than its depth noise, as DP3 crops the table.
+    crop_min: list[float] = [0.15, -0.45, 0.012]
+    crop_max: list[float] = [1.0, 0.45, 0.7]
+    theta_on: float = 5.0  # cells; SPEC §3: 5 for robot-like data (ours, 20 Hz sim), 20 at the paper's sim scale
+    train_max_steps: int = int(os.environ.get("TACIT_TRAIN_MAX_STEPS", "0"))  # 0: the profile's budget
+    observe_every: int = 50  # training steps per context.log line / AssetObservation
+    eval_workers: int = int(os.environ.get("TACIT_EVAL_WORKERS", "2"))  # parallel sessions (one core each)
+    eval_sessions: int = int(os.environ.get("TACIT_EVAL_SESSIONS", "3"))  # paper: three sessions
+    eval_trials_per_placement: int = int(os.environ.get("TACIT_EVAL_TRIALS", "2"))  # paper: two
+    eval_horizon_s: float = float(os.environ.get("TACIT_EVAL_HORIZON_S", "30"))  # paper: 30 s
+    reports_dir: str = os.environ.get("TACIT_REPORTS_DIR", "reports")
+    skip_bad_episodes: bool = False  # True: malformed episodes are skipped and listed by a failing check
 
     def task_dir(self, task: str) -> Path:
         return Path(self.root) / task

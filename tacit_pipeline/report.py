@@ -31,10 +31,7 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt  # headless: matplotlib picks Agg; notebooks keep their backend
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 

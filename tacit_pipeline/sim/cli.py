@@ -30,8 +30,11 @@ def demo_schedule(task: str, n: int, seed: int) -> list[tuple[int, int]]:
 
 
 def generate_dataset(task: str, root, n: int = 10, seed: int = 0, config: SimConfig | None = None,
-                     progress: bool = True) -> list[Path]:
-    """Generate ``n`` demonstrations of ``task`` into ``root``; returns the episode paths."""
+                     progress: bool = True, on_episode=None) -> list[Path]:
+    """Generate ``n`` demonstrations of ``task`` into ``root``; returns the episode paths.
+
+    ``progress`` shows a tqdm bar; ``on_episode(i, n, path, episode)`` is called after each
+    write (the Dagster asset logs through it)."""
     config = config or SimConfig()
     root = Path(root)
     paths = []
@@ -39,6 +42,8 @@ def generate_dataset(task: str, root, n: int = 10, seed: int = 0, config: SimCon
         ep = generate_demo(task, placement, s, config)
         ep.episode_id = f"sim_{task}_{len(paths):03d}_p{placement}_s{s}"
         paths.append(write_episode(root, ep))
+        if on_episode is not None:
+            on_episode(len(paths) - 1, n, paths[-1], ep)
     return paths
 
 

@@ -1,0 +1,101 @@
+"""Closed-loop rollouts (§IV-D) and the report of the paper's tables and figures (§V)."""
+import dataclasses
+from pathlib import Path
+
+import dagster as dg
+import pandas as pd
+
+from policies.closed_loop import ClosedLoopConfig, evaluate_checkpoint, example_from_npz, example_to_npz
+from tacit_pipeline import evaluation as ev
+from tacit_pipeline.coverage import label_coverage
+from tacit_pipeline.report import render_report
+from tacit_pipeline.rollout import RolloutConfig, write_parquet_atomic
+from tacit_pipeline.training_set import read_labels_store
+
+from .labels import labels_path, observation_config
+from .plots import png_markdown
+from .raw import sim_config
+from .resources import TASKS, TacitSettings
+from .training import POLICY_PARTITIONS, checkpoint_dir, partition_policy_seed
+
+SPLITS = {"rollouts": "primary", "heldout_rollouts": "heldout"}
+
+
+def rollout_path(settings: TacitSettings, task: str, split: str, policy: str, seed: int) -> Path:
+    return settings.task_dir(task) / "rollouts" / settings.profile / split / f"{policy}_seed{seed}.parquet"
+
+
+def rollout_config(settings: TacitSettings) -> RolloutConfig:
+    base = RolloutConfig()
+    return dataclasses.replace(base, horizon_s=settings.eval_horizon_s,
+                               session_seeds=base.session_seeds[: settings.eval_sessions],
+                               trials_per_placement=settings.eval_trials_per_placement)
+
+
+def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
+    split = SPLITS[name]
+
+    @dg.asset(key=[task, name], deps=[dg.AssetKey([task, "policy"])], group_name=task,
+              partitions_def=POLICY_PARTITIONS, kinds={"parquet"},
+              description=f"Closed-loop trials of one checkpoint in the simulator ({split} placements): "
+                          "5 placements x 2 trials x 3 sessions, 30 s, 20 Hz, replanning every 10 actions.")
+    def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
+        policy, seed = partition_policy_seed(context)
+        ckpt = checkpoint_dir(settings, task, policy, seed) / "checkpoint.pt"
+        if not ckpt.exists():
+            raise FileNotFoundError(f"task {task}: checkpoint {ckpt} missing: materialise {task}/policy [{policy}|{seed}] first")
+        cfg = ClosedLoopConfig(split=split, workers=settings.eval_workers, rollout=rollout_config(settings),
+                               sim=sim_config(settings), observation=observation_config(settings))
+        logs, example = evaluate_checkpoint(
+            str(ckpt), task, dict(task=task, policy=policy, seed=seed), cfg,
+            progress=lambda d, n: context.log.info(f"{task}/{policy}/seed{seed} {split}: session {d}/{n} done"))
+        out = rollout_path(settings, task, split, policy, seed)
+        write_parquet_atomic(logs, out)
+        example_to_npz(example, out.with_suffix(".attention.npz"))
+        summary = ev.summarise_trials(logs)
+        slopes = ev.tracking_slopes(summary) if split == "primary" else pd.DataFrame()
+        md = {
+            "trials": int(len(summary)), "reach": int(summary.reach.sum()), "success": int(summary.success.sum()),
+            "moved": int(summary.moved.sum()),
+            "median_min_tip_distance_mm": float(1000 * summary.min_tip_distance.median()),
+            "phases": dg.MetadataValue.md(summary.phase.value_counts().to_frame().to_markdown()),
+            "path": dg.MetadataValue.path(str(out)),
+        }
+        if len(slopes):
+            md["tracking_slopes"] = dg.MetadataValue.md(slopes.to_markdown(index=False))
+        return dg.MaterializeResult(metadata=md)
+
+    return _asset
+
+
+def report_asset(task: str) -> dg.AssetsDefinition:
+    @dg.asset(key=[task, "report"], group_name=task, kinds={"markdown"},
+              deps=[dg.AssetKey([task, "rollouts"]), dg.AssetKey([task, "heldout_rollouts"]),
+                    dg.AssetKey([task, "label_coverage"])],
+              description="The paper's Tables II, III, VI, the held-out table, label coverage and the figures, "
+                          "from whichever rollouts of this task exist (missing cells show as —).")
+    def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
+        base = settings.task_dir(task) / "rollouts" / settings.profile
+        files = sorted(base.glob("*/*.parquet"))
+        logs = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True) if files else None
+        context.log.info(f"{task}: report over {len(files)} rollout files")
+        coverage = {task: label_coverage(read_labels_store(labels_path(settings, task)))} \
+            if labels_path(settings, task).exists() else None
+        example = None
+        for pol in ("tacit", "tacit_contact", "a2_5_attention_unsupervised"):
+            example = example_from_npz(base / "primary" / f"{pol}_seed1.attention.npz")
+            if example is not None:
+                break
+        out_dir = Path(settings.reports_dir) / task
+        res = render_report(logs, coverage, out_dir, attention_example=example)
+        md = {"rollout_files": len(files), "report": dg.MetadataValue.md(res["markdown"]),
+              "path": dg.MetadataValue.path(str(out_dir / "report.md"))}
+        for f in res["files"]:
+            if str(f).endswith(".png"):
+                md[Path(f).stem] = png_markdown(Path(f).read_bytes(), Path(f).stem)
+        return dg.MaterializeResult(metadata=md)
+
+    return _asset
+
+
+EVAL_ASSETS = [rollout_asset(t, n) for t in TASKS for n in SPLITS] + [report_asset(t) for t in TASKS]

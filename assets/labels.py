@@ -1,0 +1,146 @@
+"""Label assets (paper §III-A, §IV-C): the label chain per episode, coverage, training set."""
+import json
+from pathlib import Path
+
+import dagster as dg
+import pandas as pd
+
+from tacit_pipeline import format as fmt
+from tacit_pipeline.coverage import label_coverage
+from tacit_pipeline.label_plots import best_target_frame, plot_area_events, plot_target_overlay
+from tacit_pipeline.observation import ObservationConfig, balance_contact_budget, episode_labels
+from tacit_pipeline.training_set import read_labels_store, write_labels_store, write_training_set
+
+from .plots import fig_png, png_markdown
+from .resources import TASKS, TacitSettings, write_json_atomic
+
+
+def observation_config(settings: TacitSettings) -> ObservationConfig:
+    """Label-chain config of the run (θ_on etc. from settings; everything else the SPEC's defaults)."""
+    from dataclasses import replace
+
+    cfg = ObservationConfig()
+    return replace(cfg, events=replace(cfg.events, theta_on=settings.theta_on),
+                   cloud=replace(cfg.cloud, crop_min=tuple(settings.crop_min), crop_max=tuple(settings.crop_max)))
+
+
+def labels_path(settings: TacitSettings, task: str) -> Path:
+    return settings.task_dir(task) / "labels.zarr"
+
+
+def training_set_path(settings: TacitSettings, task: str) -> Path:
+    return settings.task_dir(task) / "training_set.zarr"
+
+
+def bad_episodes_path(settings: TacitSettings, task: str) -> Path:
+    return settings.task_dir(task) / "labels_bad_episodes.json"
+
+
+def labels_asset(task: str) -> dg.AssetsDefinition:
+    @dg.asset(key=[task, "labels"], deps=[dg.AssetKey([task, "raw_demonstrations"])], group_name=task, kinds={"zarr"},
+              description="TACIT label chain of every episode (§III-A): clouds, tactile points, contact areas, "
+                          "events, onset centroids, supervised masks, aligned targets, TACIT-contact targets.")
+    def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
+        cfg = observation_config(settings)
+        paths = settings.raw_episode_paths(task)
+        labels, bad = [], []
+        for i, p in enumerate(paths):
+            try:
+                ep = fmt.read_episode(p)
+                lb = episode_labels(ep, cfg)
+            except ValueError as exc:
+                if not settings.skip_bad_episodes:
+                    raise
+                bad.append(str(exc).splitlines()[0])
+                context.log.warning(f"skipped: {bad[-1]}")
+                continue
+            labels.append(lb)
+            context.log.info(f"{task}: labels {i + 1}/{len(paths)} {lb.episode_id}: {lb.n_events} events, "
+                             f"{int(lb.tacit_mask.sum())}/{lb.n_frames} supervised frames")
+        if not labels:
+            raise ValueError(f"task {task}: no episode yielded labels ({len(bad)} bad)")
+        labels = balance_contact_budget(labels, cfg)
+        write_labels_store(labels_path(settings, task), labels)
+        write_json_atomic(bad_episodes_path(settings, task), {"bad": bad})
+        cov = label_coverage(labels)
+        # figures on the first episode with an event (else the first)
+        lb = next((x for x in labels if x.n_events), labels[0])
+        md = {
+            "episodes": len(labels),
+            "skipped_episodes": len(bad),
+            "events": int(sum(x.n_events for x in labels)),
+            "frames": int(sum(x.n_frames for x in labels)),
+            "supervised_frames": int(sum(int(x.tacit_mask.sum()) for x in labels)),
+            "contact_frames": int(sum(int(x.contact_mask.sum()) for x in labels)),
+            "coverage": dg.MetadataValue.md(cov.to_markdown()),
+            "area_events_plot": png_markdown(fig_png(plot_area_events(lb, cfg.events)), f"ã_t and events, {lb.episode_id}"),
+            "path": dg.MetadataValue.path(str(labels_path(settings, task))),
+        }
+        frame = best_target_frame(lb)
+        if frame is not None:
+            ep = fmt.read_episode(next(p for p in paths if p.name == f"{lb.episode_id}.zarr"), arrays={"camera/rgb"})
+            fig = plot_target_overlay(ep.rgb[frame], ep.intrinsics, ep.extrinsic, lb, frame)
+            md["target_overlay"] = png_markdown(fig_png(fig), "Gaussian target on RGB (Fig. 1)")
+        return dg.MaterializeResult(metadata=md)
+
+    return _asset
+
+
+def labels_check(task: str) -> dg.AssetChecksDefinition:
+    @dg.asset_check(asset=dg.AssetKey([task, "labels"]), name="no_bad_episodes",
+                    description="Lists episodes skipped as malformed (settings.skip_bad_episodes); fails if any.")
+    def _check(settings: TacitSettings) -> dg.AssetCheckResult:
+        bad = json.loads(bad_episodes_path(settings, task).read_text())["bad"]
+        return dg.AssetCheckResult(passed=not bad, metadata={"bad_episodes": len(bad),
+                                   "list": dg.MetadataValue.md("\n".join(f"- {b}" for b in bad) or "none")})
+
+    return _check
+
+
+def coverage_asset(task: str) -> dg.AssetsDefinition:
+    @dg.asset(key=[task, "label_coverage"], deps=[dg.AssetKey([task, "labels"])], group_name=task, kinds={"csv"},
+              description="Label coverage as §IV-C reports it, for TACIT and TACIT-contact.")
+    def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
+        labels = read_labels_store(labels_path(settings, task))
+        cov = label_coverage(labels)
+        cov.insert(0, "task", task)
+        out = settings.task_dir(task) / "label_coverage.csv"
+        tmp = out.with_name(f".{out.name}.tmp")
+        cov.to_csv(tmp, index_label="variant")
+        tmp.replace(out)
+        per_demo = pd.DataFrame([{"episode": x.episode_id, "events": x.n_events, "frames": x.n_frames,
+                                  "tacit_frames": int(x.tacit_mask.sum()), "contact_frames": int(x.contact_mask.sum()),
+                                  "low_peak": int(x.low_peak_count.sum())} for x in labels])
+        t = cov.loc["tacit"]
+        return dg.MaterializeResult(metadata={
+            "events_per_demo": float(t.events_per_demo), "retained_percent": float(t.retained_percent),
+            "demos_covered": int(t.demos_covered), "low_peak_frames": int(t.low_peak_frames),
+            "coverage": dg.MetadataValue.md(cov.to_markdown()),
+            "per_demonstration": dg.MetadataValue.md(per_demo.to_markdown(index=False)),
+            "path": dg.MetadataValue.path(str(out)),
+        })
+
+    return _asset
+
+
+def training_set_asset(task: str) -> dg.AssetsDefinition:
+    @dg.asset(key=[task, "training_set"], deps=[dg.AssetKey([task, "labels"])], group_name=task, kinds={"zarr"},
+              description="Policy clouds, state, action, targets and masks in the DP3 replay-buffer layout.")
+    def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
+        labels = read_labels_store(labels_path(settings, task))
+        path = write_training_set(training_set_path(settings, task), labels, meta={"source_labels": str(labels_path(settings, task))})
+        import zarr
+
+        g = zarr.open_group(str(path), mode="r")
+        shapes = {k: str(tuple(g["data"][k].shape)) for k in g["data"].array_keys()}
+        return dg.MaterializeResult(metadata={
+            "episodes": len(labels), "frames": int(g["meta/episode_ends"][-1]),
+            "arrays": dg.MetadataValue.md(pd.Series(shapes, name="shape").to_frame().to_markdown()),
+            "path": dg.MetadataValue.path(str(path)),
+        })
+
+    return _asset
+
+
+LABEL_ASSETS = [f(t) for t in TASKS for f in (labels_asset, coverage_asset, training_set_asset)]
+LABEL_CHECKS = [labels_check(t) for t in TASKS]

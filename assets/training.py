@@ -1,0 +1,68 @@
+"""Training assets (§IV-C): one per task, partitioned by policy x training seed."""
+import dataclasses
+from pathlib import Path
+
+import dagster as dg
+import pandas as pd
+
+from policies.config import POLICY_NAMES, profile_config
+from policies.train import plot_loss_curve, train
+
+from .labels import training_set_path
+from .plots import png_markdown
+from .resources import TASKS, TacitSettings
+
+SEEDS = ("1", "2", "3")
+POLICY_PARTITIONS = dg.MultiPartitionsDefinition({
+    "policy": dg.StaticPartitionsDefinition(list(POLICY_NAMES)),
+    "seed": dg.StaticPartitionsDefinition(list(SEEDS)),
+})
+
+
+def partition_policy_seed(context) -> tuple[str, int]:
+    keys = context.partition_key.keys_by_dimension
+    return keys["policy"], int(keys["seed"])
+
+
+def checkpoint_dir(settings: TacitSettings, task: str, policy: str, seed: int) -> Path:
+    return settings.task_dir(task) / "policies" / settings.profile / policy / f"seed{seed}"
+
+
+def policy_asset(task: str) -> dg.AssetsDefinition:
+    @dg.asset(key=[task, "policy"], deps=[dg.AssetKey([task, "training_set"])], group_name=task,
+              partitions_def=POLICY_PARTITIONS, kinds={"pytorch"},
+              description="A trained policy checkpoint (A1 DP3, A2 fusion, A2.5, TACIT, TACIT-contact) per training seed; "
+                          "resumes from its last checkpoint when re-run.")
+    def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
+        name, seed = partition_policy_seed(context)
+        out = checkpoint_dir(settings, task, name, seed)
+        every = max(1, settings.observe_every)
+
+        def log(rec: dict) -> None:
+            losses = {k: round(float(v), 5) for k, v in rec.items() if k in ("loss", "diffusion", "attention")}
+            context.log.info(f"{task}/{name}/seed{seed}: step {rec['step']}/{rec['total_steps']} {losses} "
+                             f"{rec['samples_per_second']:.0f} samples/s")
+            context.log_event(dg.AssetObservation(asset_key=context.asset_key, partition=context.partition_key,
+                                                  metadata={"step": int(rec["step"]), **losses}))
+
+        cfg = profile_config(settings.profile)
+        if settings.train_max_steps > 0:
+            cfg = dataclasses.replace(cfg, max_steps=settings.train_max_steps)
+        result = train(name, training_set_path(settings, task), out, profile=settings.profile, seed=seed,
+                       log=log, observe_every=every, device="auto", config=cfg)
+        hist = pd.DataFrame(result.loss_history)
+        return dg.MaterializeResult(metadata={
+            "policy": name, "seed": seed, "profile": result.profile, "steps": result.steps,
+            "resumed_from_step": result.resumed_from_step,
+            "samples_per_second": float(result.samples_per_second), "wall_time_s": float(result.wall_time_s),
+            "device": result.device,
+            "parameters": dg.MetadataValue.md(pd.Series(result.parameter_counts, name="parameters").to_frame().to_markdown()),
+            "final_losses": dg.MetadataValue.md(hist.tail(1).to_markdown(index=False)) if len(hist) else "none",
+            "loss_curve": png_markdown(plot_loss_curve(result.loss_history, f"{task} {name} seed {seed}"), "loss curve"),
+            "checkpoint": dg.MetadataValue.path(result.checkpoint_path),
+        })
+
+    return _asset
+
+
+TRAINING_ASSETS = [policy_asset(t) for t in TASKS]

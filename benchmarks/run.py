@@ -1,0 +1,43 @@
+"""`make bench`: every benchmark of the project, figures and ratios measured side by side in one run."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--only", choices=["sim", "labels", "policies"], action="append")
+    ap.add_argument("--json", type=Path, help="also write the figures as JSON here")
+    args = ap.parse_args(argv)
+    which = args.only or ["sim", "labels", "policies"]
+    results: dict = {}
+    work = Path(tempfile.mkdtemp(prefix="tacit_bench_"))
+    episodes: list[Path] = []
+    if "sim" in which or "labels" in which:
+        from . import bench_sim
+
+        for i, task in enumerate(("ball", "peg")):
+            r = bench_sim.run(task, seed=i, out=work / "raw")
+            results[f"sim_{task}"] = r
+            episodes.append(Path(r["path"]))
+    if "labels" in which:
+        from . import bench_labels
+
+        results["labels"] = bench_labels.run(episodes)
+    if "policies" in which:
+        from . import bench_policies
+
+        results["policies"] = bench_policies.run(profile="cpu")
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "2")
+    sys.exit(main())

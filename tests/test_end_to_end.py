@@ -1,0 +1,92 @@
+"""End to end on small simulated data, the way users run it: `dagster asset materialize` in
+CI, then a notebook over the materialised label assets, then training, rollouts, report."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import zarr
+
+ROOT = Path(__file__).resolve().parents[1]
+DAGSTER = Path(sys.executable).parent / "dagster"
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    base = tmp_path_factory.mktemp("e2e")
+    home = base / "dagster_home"
+    home.mkdir()
+    (home / "dagster.yaml").write_text("telemetry:\n  enabled: false\n")
+    e = dict(os.environ, DAGSTER_HOME=str(home), TACIT_DATA_ROOT=str(base / "data"), TACIT_N_DEMOS="2",
+             TACIT_REPORTS_DIR=str(base / "reports"), TACIT_TRAIN_MAX_STEPS="4", TACIT_EVAL_SESSIONS="1",
+             TACIT_EVAL_TRIALS="1", TACIT_EVAL_HORIZON_S="1.5", TACIT_EVAL_WORKERS="1", OMP_NUM_THREADS="1")
+    return e
+
+
+def materialize(env, select: str, partition: str | None = None):
+    cmd = [str(DAGSTER), "asset", "materialize", "-m", "assets.definitions", "--select", select]
+    if partition:
+        cmd += ["--partition", partition]
+    r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-4000:]
+    return r.stdout + r.stderr
+
+
+@pytest.fixture(scope="module")
+def labelled(env):
+    out = materialize(env, "ball/raw_demonstrations,ball/labels,ball/label_coverage,ball/training_set")
+    assert "RUN_SUCCESS" in out
+    return Path(env["TACIT_DATA_ROOT"]) / "ball"
+
+
+def test_raw_labels_and_training_set(labelled):
+    manifest = json.loads((labelled / "raw_manifest.json").read_text())
+    assert manifest["source"] == "simulator" and len(manifest["episodes"]) == 2
+    ts = zarr.open_group(str(labelled / "training_set.zarr"), mode="r")
+    ends = ts["meta/episode_ends"][...]
+    T = int(ends[-1])
+    assert ts["data/point_cloud"].shape == (T, 600 + 900, 6)
+    assert ts["data/dp3_point_cloud"].shape == (T, 1500, 3)
+    assert ts["data/state"].shape == (T, 23) and ts["data/action"].shape == (T, 23)
+    mask = ts["data/tacit_mask"][...]
+    assert mask.shape == (T, 1) and 0 < mask.sum() < T  # some, not all, frames are supervised
+    cov = pd.read_csv(labelled / "label_coverage.csv", index_col=0)
+    assert cov.loc["tacit", "events_total"] >= 2  # every simulated grasp makes a contact event
+
+
+def test_notebook_reuses_label_assets(labelled, env):
+    import nbformat
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(ROOT / "notebooks" / "labels.ipynb", as_version=4)
+    old = {k: os.environ.get(k) for k in ("TACIT_DATA_ROOT", "TACIT_TASK")}
+    os.environ.update(TACIT_DATA_ROOT=env["TACIT_DATA_ROOT"], TACIT_TASK="ball")
+    try:
+        NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(ROOT / "notebooks")}}).execute()
+    finally:
+        for k, v in old.items():
+            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+    assert "ball: 2 episodes" in text
+    assert any("image/png" in o.get("data", {}) for c in nb.cells for o in c.get("outputs", []))
+
+
+def test_train_rollout_report(labelled, env):
+    out = materialize(env, "ball/policy,ball/rollouts", "tacit|1")
+    assert "RUN_SUCCESS" in out
+    ckpt = labelled / "policies" / "cpu" / "tacit" / "seed1" / "checkpoint.pt"
+    assert ckpt.exists()
+    logs = pd.read_parquet(labelled / "rollouts" / "cpu" / "primary" / "tacit_seed1.parquet")
+    assert sorted(logs.placement.unique()) == [0, 1, 2, 3, 4]
+    assert logs.groupby("trial").time.max().max() <= 1.5 + 1e-6
+    assert np.isfinite(logs.loc[logs.replan, "attn_peak_x"]).all()
+    out = materialize(env, "ball/report")
+    report = Path(env["TACIT_REPORTS_DIR"]) / "ball" / "report.md"
+    text = report.read_text()
+    assert "Table II" in text and "TACIT" in text
