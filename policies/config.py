@@ -68,6 +68,7 @@ class PolicyConfig:
     # --- DDIM (paper: 100 training, 10 inference steps; the rest DP3's scheduler config) ---
     num_train_timesteps: int = 100
     num_inference_steps: int = 10
+    trace_inference: bool = True  # ours: DDIM sampling through a frozen TorchScript trace of the UNet (CPU latency)
     beta_start: float = 0.0001
     beta_end: float = 0.02
     beta_schedule: str = "squaredcos_cap_v2"

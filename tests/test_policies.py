@@ -311,3 +311,30 @@ def test_one_unbatched_observation_is_a_batch_of_one():
     b = p.predict_action(obs, generator=gen(1))
     assert a["action"].shape == (1, 20, 23) and torch.equal(a["action"], b["action"])
     assert torch.equal(a["attention_peak"], b["attention_peak"])
+
+
+def test_traced_inference_matches_eager_sampling():
+    """The frozen TorchScript UNet used for DDIM sampling gives the eager module's actions."""
+    import dataclasses
+
+    import torch
+
+    from policies.policy import VisuotactileDiffusionPolicy
+
+    from .policy_factories import identity_stats, make_batch, tiny_policy_config
+
+    cfg = tiny_policy_config("tacit")
+    eager = VisuotactileDiffusionPolicy(dataclasses.replace(cfg, trace_inference=False))
+    eager.set_normalizer(identity_stats(cfg))
+    traced = VisuotactileDiffusionPolicy(cfg)
+    traced.load_state_dict(eager.state_dict())
+    traced.eval(), eager.eval()
+    obs = {k: v[:1] for k, v in make_batch(cfg, b=2)["obs"].items()}
+    outs = []
+    for p in (eager, traced):
+        g = torch.Generator().manual_seed(3)
+        outs.append(p.predict_action(obs, generator=g)["action"])
+    assert len(traced.__dict__["_traced"]) == 1 and not eager.__dict__.get("_traced")
+    torch.testing.assert_close(outs[0], outs[1], rtol=1e-5, atol=1e-6)
+    traced.train()
+    assert not traced.__dict__["_traced"]  # training clears the frozen copy
