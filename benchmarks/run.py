@@ -26,9 +26,14 @@ def main(argv: list[str] | None = None) -> int:
             results[f"sim_{task}"] = r
             episodes.append(Path(r["path"]))
     if "labels" in which:
+        from assets.labels import observation_config
+        from assets.resources import TacitSettings
+
         from . import bench_labels
 
-        results["labels"] = bench_labels.run(episodes)
+        # the label chain as the assets run it (cropped workspace); the open3d recipe is timed
+        # on the first 100 frames of each episode and scaled to all frames (printed as such)
+        results["labels"] = bench_labels.run(episodes, config=observation_config(TacitSettings()), open3d_max_frames=100)
     if "policies" in which:
         from . import bench_policies
 
