@@ -1,10 +1,13 @@
 """Scripted expert demonstrations (Paper §IV-A tasks, §IV-B scripted experts, SPEC §2-3)."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from tacit_pipeline.format import list_episodes, read_episode
+from tacit_pipeline.observation import ObservationConfig, episode_labels
 from tacit_pipeline.sim.camera import CameraConfig
 from tacit_pipeline.sim.cli import demo_schedule, generate_dataset, main
 from tacit_pipeline.sim.config import SimConfig
@@ -16,11 +19,20 @@ from tacit_pipeline.sim.tasks import PLACEMENTS, surface_distance
 ACTIVE_DEPTH = 0.0085  # Paper §IV-D activation depth
 
 
+BALL_DEMOS = [("ball", 0, 11), ("ball", 4, 12)]
+
+
+def label_config() -> ObservationConfig:
+    """Label chain with the cloud crop of the simulated workspace (table top cut at 12 mm)."""
+    cfg = ObservationConfig()
+    return replace(cfg, cloud=replace(cfg.cloud, crop_min=(0.15, -0.45, 0.012), crop_max=(1.0, 0.45, 0.7)))
+
+
 def small_config() -> SimConfig:
     return SimConfig(camera=CameraConfig(width=64, height=36))
 
 
-@pytest.fixture(scope="module", params=[("ball", 0, 11), ("ball", 4, 12), ("peg", 1, 13), ("peg", 3, 14)],
+@pytest.fixture(scope="module", params=BALL_DEMOS + [("peg", 1, 13), ("peg", 3, 14)],
                 ids=lambda p: f"{p[0]}-p{p[1]}")
 def demo(request):
     task, placement, seed = request.param
@@ -59,6 +71,31 @@ def test_grasp_contact_is_sensed_on_the_object_surface(demo):
         s = int(np.argmax(counts[t]))
         world = taxels_to_world(ep.fingertip_poses[t, fidx[s]], ep.sensor_to_fingertip[s], ep.taxel_positions[active[t, s]])
         assert surface_distance(task, ep.objects[t, 0], world.mean(axis=0), cfg)[0] < 0.010
+
+
+def test_onset_centroids_lie_on_the_object_surface(demo):
+    """Paper §III-A on simulator data: the label chain finds the grasp event, and every onset
+    centroid m(e) lies within 10 mm of the true object surface at its onset frame."""
+    task, ep = demo
+    labels = episode_labels(ep, label_config())
+    assert labels.n_events >= 1
+    cfg = SimConfig().task
+    for event, m in zip(labels.events[0], labels.onset_centroids[0]):
+        assert np.all(np.isfinite(m))
+        assert surface_distance(task, ep.objects[event.start, 0], m[None], cfg)[0] < 0.010
+
+
+@pytest.mark.parametrize("demo", BALL_DEMOS, indirect=True, ids=lambda p: f"{p[0]}-p{p[1]}")
+def test_ball_grasp_is_settled_and_its_contact_patch_local(demo):
+    """The ball grasp closes around a resting ball (no scoop): over the first eight frames of
+    the grasp event the ball moves < 5 mm, and the gel patch is local (>= 5 cells, far below
+    the 300-cell pad) once the grip has settled."""
+    task, ep = demo
+    labels = episode_labels(ep, label_config())
+    first = labels.events[0][0]
+    onset = ep.objects[first.start:first.start + 8, 0, :3]
+    assert np.linalg.norm(onset - onset[0], axis=1).max() < 0.005
+    assert 5 <= labels.counts[0][first.start + 10] < 150
 
 
 def test_demonstrations_vary_with_the_seed_and_repeat_with_it():

@@ -49,8 +49,9 @@ class ExpertConfig:
 
     approach_time: float = 3.5
     pregrasp_time: float = 2.0
-    close_time: float = 1.5
-    settle_time: float = 0.6
+    close_time: float = 1.5  # peg: hand ramp open -> closed
+    ball_close_time: float = 1.2  # ball: slow ramp preshape -> closed (contact builds gradually)
+    settle_time: float = 0.6  # hand and palm still after closing (the first contact frames see a resting object)
     lift_time: float = 2.0
     transport_time: float = 3.5
     lower_time: float = 1.5  # peg: lowering into the hole
@@ -67,13 +68,17 @@ class ExpertConfig:
     retreat_height: float = 0.09  # palm rise after releasing (m)
     pregrasp_height: float = 0.10  # palm above the grasp pose before the final descent
     lift_height: float = 0.22  # palm lift above the grasp pose
-    ball_grasp_height: float = 0.07  # palm above the ball centre at the grasp
+    ball_grasp_height: float = 0.09  # palm above the ball centre at the grasp (fingertips clear the table)
+    ball_grasp_offset: float = 0.006  # palm shift toward the thumb side (m) at the ball grasp
     peg_grasp_height: float = 0.012  # palm above the peg top at the grasp
     basket_release_height: float = 0.22  # palm above the table when releasing the ball
     peg_insert_depth: float = 0.035  # peg bottom below the fixture top when the hand opens
     peg_over_height: float = 0.04  # peg bottom above the fixture top before lowering
-    ball_close: tuple[float, float, float, float] = (0.0, 0.55, 0.55, 0.45)  # target (abd, mcp, pip, dip)
+    ball_preshape: tuple[float, float, float, float] = (0.0, -0.30, 0.20, 0.18)  # reached during the descent
+    ball_close: tuple[float, float, float, float] = (0.0, -0.12, 0.38, 0.33)  # target (abd, mcp, pip, dip): just past contact
+    ball_middle_close: tuple[float, float, float, float] = (0.0, -0.22, 0.30, 0.26)  # middle finger: a light touch
     peg_close: tuple[float, float, float, float] = (0.0, 0.75, 0.6, 0.5)
+    peg_middle_close: tuple[float, float, float, float] | None = (0.0, 0.5, 0.45, 0.4)  # lighter middle; None: as the others
     thumb_scale: float = 1.0  # thumb flexion target relative to the fingers
     release_spread: float = 0.25  # abduction (rad) spreading index and ring apart when releasing
     release_mcp: float = -0.55  # MCP target when releasing (opens wider than the approach pose)

@@ -9,6 +9,12 @@ target into arm joint targets; the 23-D action drives ``SimEnv.step``, so the re
 frames are exactly the closed-loop observations. The grasp is physical: position-
 controlled fingers squeeze the object by friction (no welds, no teleporting).
 
+The ball grasp is a settled grasp, as a teleoperator's: the fingers pre-curl during the
+descent (tips clear of the table), close on a slow ramp to a target just past contact
+(the thumb opposing index and ring, the middle a light touch), the hand holds still for
+``settle_time``, then lifts; so the first contact frames see a resting ball (Paper §III-A
+onset centroids come from those frames).
+
 The expert is privileged: it reads the object's true pose (at reset and, for the peg,
 the in-hand offset after the lift, as a human teleoperator watching the peg would).
 """
@@ -114,6 +120,14 @@ class ScriptedExpert:
         self.open_hand = home_q(config.robot)[7:]
         close = e.ball_close if task == "ball" else e.peg_close
         self.closed_hand = hand_vector(close, e.thumb_scale)
+        # thumb opposes index + ring; the middle closes less, so the thumb's pad carries the largest load
+        middle = e.ball_middle_close if task == "ball" else e.peg_middle_close
+        if middle is not None:
+            m = FINGERS.index("middle")
+            self.closed_hand[4 * m:4 * m + 4] = middle
+        # ball: the fingers pre-curl during the descent so the tips stay off the table and the
+        # close ramp starts just short of the ball (a settled grasp, no scoop)
+        self.preshape_hand = hand_vector(e.ball_preshape, e.thumb_scale) if task == "ball" else None
         self.release_hand = release_vector(self.open_hand, e.release_mcp, e.release_spread)
         self.palm_start = env.palm_pose()[:3, 3].copy()
         self.phases = self._plan(env.object_position())
@@ -144,6 +158,8 @@ class ScriptedExpert:
         yaw = self.rng.uniform(-e.yaw_jitter, e.yaw_jitter)
         if self.task == "ball":
             grasp_z = obj[2] + e.ball_grasp_height
+            # the palm sits toward the thumb so thumb and index / ring reach the ball together
+            grasp_xy = grasp_xy + (yaw_rotation(yaw) @ PALM_DOWN @ np.array([0.0, -e.ball_grasp_offset, 0.0]))[:2]
         else:
             grasp_z = obj[2] + tc.peg_half[2] + e.peg_grasp_height
         grasp = np.array([grasp_xy[0], grasp_xy[1], grasp_z])
@@ -152,8 +168,8 @@ class ScriptedExpert:
         goal_xy = target_xy(self.task, tc)
         phases = [
             Phase("approach", self._dur(e.approach_time), pre, self._via(self.palm_start, pre, e.approach_arc), yaw_end=yaw),
-            Phase("pregrasp", self._dur(e.pregrasp_time), grasp),
-            Phase("close", self._dur(e.close_time), hand_end=self.closed_hand),
+            Phase("pregrasp", self._dur(e.pregrasp_time), grasp, hand_end=self.preshape_hand),
+            Phase("close", self._dur(e.ball_close_time if self.task == "ball" else e.close_time), hand_end=self.closed_hand),
             Phase("settle", e.settle_time),
             Phase("lift", self._dur(e.lift_time), lift),
         ]

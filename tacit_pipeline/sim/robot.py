@@ -84,13 +84,18 @@ class RobotConfig:
     link_mass: float = 0.03
     gel_half: tuple[float, float] = (0.014, 0.0105)  # 28 x 21 mm pad
     gel_thickness: float = 0.006  # collision box thickness
-    gel_recess: float = 0.0015  # contact face behind the pad site (object intrudes into the gel)
+    gel_recess: float = 0.0008  # contact face behind the pad site (object intrudes into the gel)
+    # gel compliance: recess + load-dependent penetration give ~1-1.5 mm intrusion at a grip (a local
+    # patch, not the whole pad); the pad that carries the most load (the thumb) reads the largest patch
+    pad_solref: tuple[float, float] = (0.01, 1.0)
+    pad_solimp: tuple[float, float, float] = (0.95, 0.99, 0.001)
+    pad_priority: int = 1  # the pad's contact parameters (solref, solimp, friction) win over the touched geom's
     pad_offset: float = 0.0125  # pad site distance from the distal link axis
     pad_along: float = 0.016  # pad centre distance along the distal link
     hand_kp: float = 6.0
     hand_kv: float = 0.15
     hand_force: float = 0.8  # N m actuator force limit per finger joint
-    thumb_force_scale: float = 2.0  # the lone opposing thumb balances the three fingers
+    thumb_force_scale: float = 3.0  # gain and force of the lone opposing thumb, which balances the three fingers
     hand_damping: float = 0.05
     hand_armature: float = 0.002
     finger_friction: tuple[float, float, float] = (1.5, 0.02, 0.002)
@@ -129,7 +134,8 @@ def _finger_xml(name: str, x: float, y: float, z0: float, sensed: bool, cfg: Rob
             f'<site name="{name}_pad" pos="0 {-s * cfg.pad_offset:.6g} {cfg.pad_along:.6g}" xyaxes="{pad_xy}" size="0.003" group="3"/>'
             f'<geom name="{name}_gel" type="box" pos="0 {-s * gel_c:.6g} {cfg.pad_along:.6g}" xyaxes="{pad_xy}" '
             f'size="{cfg.gel_half[0]:.6g} {cfg.gel_half[1]:.6g} {cfg.gel_thickness / 2:.6g}" mass="0.005" {hand_col} '
-            f'condim="{cfg.pad_condim}" friction="{fr}" rgba="0.9 0.9 0.95 1"/>'
+            f'condim="{cfg.pad_condim}" friction="{fr}" solref="{_f(cfg.pad_solref)}" solimp="{_f(cfg.pad_solimp)}" '
+            f'priority="{cfg.pad_priority:d}" rgba="0.9 0.9 0.95 1"/>'
         )
     else:
         pad = (
