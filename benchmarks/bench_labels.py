@@ -9,12 +9,15 @@ Figures, in seconds over all given episodes:
              ``farthest_point_down_sample`` to n_dp3 and n_camera points.
 Goals: chain <= 4 x read, open3d >= 10 x chain.
 
-Usage: python -m benchmarks.bench_labels EPISODE.zarr|EPISODE_DIR ...
+Usage: python -m benchmarks.bench_labels [--crop X0,Y0,Z0,X1,Y1,Z1] [--open3d-frames N] EPISODE.zarr|EPISODE_DIR ...
+(``--crop`` sets the workspace box, e.g. the assets' 0.15,-0.45,0.012,1.0,0.45,0.7;
+``--open3d-frames`` times the open3d recipe on N frames per episode and extrapolates.)
 """
 from __future__ import annotations
 
-import sys
+import argparse
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -106,5 +109,20 @@ def _expand(args: list[str]) -> list[Path]:
     return out
 
 
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description="Label-chain speed vs raw read and the open3d recipe.")
+    parser.add_argument("episodes", nargs="+")
+    parser.add_argument("--crop", default=None, help="workspace box X0,Y0,Z0,X1,Y1,Z1 (m)")
+    parser.add_argument("--open3d-frames", type=int, default=None)
+    args = parser.parse_args(argv)
+    config = ObservationConfig()
+    if args.crop is not None:
+        box = [float(v) for v in args.crop.split(",")]
+        if len(box) != 6:
+            raise ValueError(f"--crop: expected six comma-separated numbers, got {args.crop!r}")
+        config = replace(config, cloud=replace(config.cloud, crop_min=tuple(box[:3]), crop_max=tuple(box[3:])))
+    return run(_expand(args.episodes), config, args.open3d_frames)
+
+
 if __name__ == "__main__":
-    run(_expand(sys.argv[1:]))
+    main()

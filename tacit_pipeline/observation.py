@@ -2,9 +2,10 @@
 
 ``observation_from_frame`` builds the live policy inputs from one frame dict;
 ``episode_labels`` builds the same inputs for every frame of a recorded episode with the
-same functions (``frame_clouds``, ``tactile_world_points``, ``six_channel_cloud``), plus
-every per-frame array of the label chain, per hand. ``balance_contact_budget`` applies the
-TACIT-contact count budget over a whole training set (the paper's count is per data set).
+same functions (``episode_clouds``, whose one-frame case is ``frame_clouds``,
+``tactile_world_points``, ``six_channel_cloud``), plus every per-frame array of the label
+chain, per hand. ``balance_contact_budget`` applies the TACIT-contact count budget over a
+whole training set (the paper's count is per data set).
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import format as fmt
-from .clouds import CloudConfig, frame_clouds
+from .clouds import CloudConfig, episode_clouds, frame_clouds
 from .contact import (
     ContactConfig,
     ContactEvent,
@@ -163,13 +164,9 @@ def episode_labels(ep: fmt.Episode, config: ObservationConfig = ObservationConfi
             f"episode {ep.episode_id}: field 'tactile/depth': expected {(T, S) + tuple(fmt.TAXEL_GRID)}, got {ep.tactile_depth.shape}"
         )
 
-    clouds = [
-        frame_clouds(ep.depth[t], cal["depth_scale"], cal["intrinsics"], cal["extrinsic"], config.cloud, ep.episode_id, t)
-        for t in range(T)
-    ]
-    label_clouds = [c[0] for c in clouds]
-    camera = np.stack([c[1] for c in clouds]) if T else np.zeros((0, config.cloud.n_camera, 3))
-    dp3 = np.stack([c[2] for c in clouds]) if T else np.zeros((0, config.cloud.n_dp3, 3))
+    clouds = episode_clouds(ep.depth, cal["depth_scale"], cal["intrinsics"], cal["extrinsic"], config.cloud, ep.episode_id)
+    label_clouds = clouds.label_clouds()
+    camera, dp3 = clouds.camera, clouds.dp3
     taxel_world = tactile_world_points(ep.fingertip_poses, cal["sensor_to_fingertip"], cal["taxel_positions"], cal["fingertip_index"])
     point_cloud = six_channel_cloud(camera, taxel_world.reshape(T, -1, 3), np.asarray(ep.tactile_force).reshape(T, -1))
 
@@ -206,7 +203,7 @@ def episode_labels(ep: fmt.Episode, config: ObservationConfig = ObservationConfi
         episode_id=ep.episode_id, task=ep.task, fps=float(ep.fps), arms=int(ep.arms), n_frames=T,
         camera_points=camera.astype(np.float32), dp3_points=dp3.astype(np.float32), point_cloud=point_cloud,
         agent_pos=np.asarray(ep.state, dtype=np.float32), action=np.asarray(ep.action, dtype=np.float32),
-        label_cloud_size=np.asarray([c.shape[0] for c in label_clouds], dtype=np.int64),
+        label_cloud_size=clouds.label_sizes.astype(np.int64),
         valid=stack("valid"), counts=stack("counts"), area=stack("area"), selected=stack("selected"),
         centroids=stack("centroids"), events=per_hand["events"], onset_centroids=per_hand["onsets_m"],
         index=stack("index"), lead=stack("lead"), kappa=stack("kappa"), tacit_mask=stack("tacit_mask"),

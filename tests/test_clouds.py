@@ -178,3 +178,69 @@ def test_optional_outlier_removal_drops_an_isolated_return():
     assert np.any(plain[:, 2] > 0.25)
     assert not np.any(cleaned[:, 2] > 0.25)
     assert cleaned.shape[0] >= plain.shape[0] - 50
+
+
+def _per_frame_clouds(depth, scale, Kx, E, cfg):
+    """The per-frame reference composition: fused unprojection + crop, voxel filter, FPS."""
+    from tacit_pipeline.clouds import cropped_world_points
+
+    q = voxel_filter(cropped_world_points(depth, scale, Kx, E, cfg.crop_min, cfg.crop_max), cfg.voxel_size)
+    idx = farthest_point_sample(q, max(cfg.n_camera, cfg.n_dp3), cfg.fps_start_idx, cfg.fps_height)
+    return q, q[idx[: cfg.n_camera]], q[idx[: cfg.n_dp3]]
+
+
+def _moving_sphere_frames(n: int = 5) -> np.ndarray:
+    frames = []
+    for t in range(n):
+        d = render_depth(centre=SPHERE_CENTRE + np.array([0.01 * t, -0.005 * t, 0.0]), scale=2)
+        d[(3 * t) % 7 :: 7, ::5] = 0  # holes, different per frame
+        frames.append(d)
+    return np.stack(frames)
+
+
+def test_episode_clouds_equal_the_per_frame_composition_bit_for_bit():
+    from tacit_pipeline.clouds import cropped_world_points, episode_clouds
+
+    depth = _moving_sphere_frames()
+    K2 = K.copy()
+    K2[:2] *= 2
+    tilt = np.eye(4)
+    tilt[:3, :3] = _rot_z(0.3) @ np.array([[1.0, 0.0, 0.0], [0.0, np.cos(0.2), -np.sin(0.2)], [0.0, np.sin(0.2), np.cos(0.2)]])
+    tilt[:3, 3] = [0.02, -0.01, 0.0]
+    for E in (EXTRINSIC, tilt @ EXTRINSIC):  # straight down (rays with exact zero components) and tilted
+        # a box whose faces pass exactly through recorded points (the closed box keeps them)
+        w = cropped_world_points(depth[0], DEPTH_SCALE, K2, E, (-9.0,) * 3, (9.0,) * 3)
+        core = w[np.all(np.abs(w[:, :2] - np.median(w[:, :2], axis=0)) < 0.06, axis=1)]
+        lo, hi = tuple(core.min(axis=0).tolist()), tuple(core.max(axis=0).tolist())
+        kept = crop_box(w, lo, hi)
+        assert all(np.any(kept[:, d] == lo[d]) and np.any(kept[:, d] == hi[d]) for d in range(3))  # points on every face
+        boxes = [(lo, hi), ((-0.2, -0.2, 0.003), (0.3, 0.2, 0.1))]
+        for (bmin, bmax), voxel, dtype in [(b, 0.005, np.uint16) for b in boxes] + [(boxes[0], 1e-7, np.uint16), (boxes[1], 0.005, np.float64)]:
+            # voxel 1e-7 m: the joint voxel key would overflow int64 (per-frame fallback);
+            # float depth: no uint16 depth window (every return is unprojected)
+            cfg = CloudConfig(crop_min=bmin, crop_max=bmax, voxel_size=voxel, n_camera=40, n_dp3=90,
+                              batch_pixels=2 * depth.shape[1] * depth.shape[2])  # chunks of 2 frames, last one short
+            frames = depth.astype(dtype)
+            got = episode_clouds(frames, DEPTH_SCALE, K2, E, cfg)
+            clouds = got.label_clouds()
+            assert len(clouds) == depth.shape[0] and got.camera.shape == (depth.shape[0], 40, 3)
+            for t in range(depth.shape[0]):
+                q, cam, dp3 = _per_frame_clouds(frames[t], DEPTH_SCALE, K2, E, cfg)
+                assert q.shape[0] > 90 and got.label_sizes[t] == q.shape[0]
+                assert clouds[t].tobytes() == q.tobytes()
+                assert got.camera[t].tobytes() == cam.tobytes() and got.dp3[t].tobytes() == dp3.tobytes()
+        one = frame_clouds(depth[3], DEPTH_SCALE, K2, E, cfg)  # the live path is the one-frame case
+        ref = _per_frame_clouds(depth[3].astype(np.float64), DEPTH_SCALE, K2, E, cfg)
+        assert all(a.tobytes() == b.tobytes() for a, b in zip(one, ref))
+
+
+def test_episode_clouds_name_the_first_empty_frame():
+    from tacit_pipeline.clouds import episode_clouds
+
+    depth = _moving_sphere_frames(4)
+    depth[2] = 0
+    depth[3] = 0
+    K2 = K.copy()
+    K2[:2] *= 2
+    with pytest.raises(ValueError, match=r"episode ep-9, frame 2: field 'camera/depth'.*empty cloud"):
+        episode_clouds(depth, DEPTH_SCALE, K2, EXTRINSIC, CloudConfig(batch_pixels=1), episode_id="ep-9")
