@@ -1,0 +1,35 @@
+"""The `make run` and `make reproduce` plans name only assets and partitions that exist."""
+from __future__ import annotations
+
+import pytest
+
+from assets.definitions import defs
+from assets.plan import stages
+from assets.training import POLICY_PARTITIONS
+
+
+def _keys() -> set[str]:
+    return {"/".join(k.path) for k in defs.resolve_asset_graph().get_all_asset_keys()}
+
+
+@pytest.mark.parametrize("plan", ["default", "reproduce"])
+def test_plan_selects_existing_assets_and_partitions(plan):
+    keys = _keys()
+    partitions = set(POLICY_PARTITIONS.get_partition_keys())
+    for stage in stages(plan):
+        for selection, partition in stage:
+            assert set(selection.split(",")) <= keys, selection
+            assert partition is None or partition in partitions, partition
+
+
+def test_default_plan_is_the_papers_seed_one_ball_comparison():
+    plan = stages("default")
+    trained = [p for sel, p in plan[2]]
+    assert trained == ["a1_dp3|1", "a2_vt_fusion|1", "tacit|1"]
+    assert plan[-1] == [("ball/report", None)]
+
+
+def test_reproduce_plan_covers_both_tasks_five_policies_three_seeds():
+    steps = [s for stage in stages("reproduce") for s in stage if s[1]]
+    assert len(steps) == 2 * 5 * 3
+    assert all("heldout_rollouts" in sel for sel, _ in steps)
