@@ -24,6 +24,7 @@ class TaskConfig:
 
     table_half: tuple[float, float, float] = (0.5, 0.6, 0.02)  # table top at z = 0
     table_center_xy: tuple[float, float] = (0.55, 0.0)
+    floor_z: float = -0.75  # room floor under the table (a ball knocked off the table lands there)
     jitter: float = 0.006  # half-width (m) of the uniform placement jitter inside a region
     ball_radius: float = 0.035
     ball_mass: float = 0.08

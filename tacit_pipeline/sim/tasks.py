@@ -107,17 +107,18 @@ def object_xml(task: str, cfg: TaskConfig) -> str:
 
 
 def scene_xml(task: str, config: SimConfig) -> str:
-    """Full MJCF of one task: table, receptacle, movable object, robot and actuators."""
+    """Full MJCF of one task: floor, table, receptacle, movable object, robot and actuators."""
     check_task(task)
     tc = config.task
     tx, ty = tc.table_center_xy
     table = _box("table", (tx, ty, -tc.table_half[2]), tc.table_half, "0.75 0.72 0.68 1")
     receptacle = basket_xml(tc) if task == "ball" else fixture_xml(tc)
+    floor = f'<geom name="floor" type="plane" size="3 3 0.1" pos="0 0 {tc.floor_z:.6g}" rgba="0.35 0.35 0.38 1" {STATIC}/>'
     return (
         f'<mujoco model="tacit_{task}"><compiler angle="radian" autolimits="true"/>'
         f'<option timestep="{config.timestep:.6g}" integrator="{config.integrator}" cone="{config.cone}" '
         f'impratio="{config.impratio:.6g}"/>'
-        f'<worldbody>{table}{receptacle}{object_xml(task, tc)}{arm_xml(config.robot)}</worldbody>'
+        f'<worldbody>{floor}{table}{receptacle}{object_xml(task, tc)}{arm_xml(config.robot)}</worldbody>'
         f'{actuators_xml(config.robot)}</mujoco>'
     )
 
