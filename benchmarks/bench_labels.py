@@ -49,8 +49,9 @@ def open3d_recipe(ep: fmt.Episode, config: ObservationConfig, max_frames: int | 
             img, intr, world_to_camera, depth_scale=1.0 / ep.depth_scale, depth_trunc=1e6
         )
         pcd = pcd.crop(box)
-        pcd.farthest_point_down_sample(config.cloud.n_dp3)
-        pcd.farthest_point_down_sample(config.cloud.n_camera)
+        n = len(pcd.points)  # a frame can hold fewer points than asked for (open3d then refuses)
+        pcd.farthest_point_down_sample(min(config.cloud.n_dp3, n))
+        pcd.farthest_point_down_sample(min(config.cloud.n_camera, n))
     return time.perf_counter() - start, T
 
 
