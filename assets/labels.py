@@ -6,6 +6,7 @@ import dagster as dg
 import pandas as pd
 
 from tacit_pipeline import format as fmt
+from tacit_pipeline.atomic import atomic_write_bytes
 from tacit_pipeline.coverage import label_coverage
 from tacit_pipeline.label_plots import best_target_frame, plot_area_events, plot_target_overlay
 from tacit_pipeline.observation import ObservationConfig, balance_contact_budget, episode_labels
@@ -105,9 +106,7 @@ def coverage_asset(task: str) -> dg.AssetsDefinition:
         cov = label_coverage(labels)
         cov.insert(0, "task", task)
         out = settings.task_dir(task) / "label_coverage.csv"
-        tmp = out.with_name(f".{out.name}.tmp")
-        cov.to_csv(tmp, index_label="variant")
-        tmp.replace(out)
+        atomic_write_bytes(out, cov.to_csv(index_label="variant").encode())
         per_demo = pd.DataFrame([{"episode": x.episode_id, "events": x.n_events, "frames": x.n_frames,
                                   "tacit_frames": int(x.tacit_mask.sum()), "contact_frames": int(x.contact_mask.sum()),
                                   "low_peak": int(x.low_peak_count.sum())} for x in labels])

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import dagster as dg
 
+from tacit_pipeline.atomic import atomic_write_bytes
+
 TASKS = ("ball", "peg")
 
 
@@ -57,8 +59,4 @@ class TacitSettings(dg.ConfigurableResource):
 
 
 def write_json_atomic(path: Path, obj) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True))
-    os.replace(tmp, path)
-    return path
+    return atomic_write_bytes(path, json.dumps(obj, indent=1, sort_keys=True).encode())

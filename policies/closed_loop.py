@@ -130,9 +130,10 @@ def example_to_npz(example: dict | None, path) -> None:
     """Persist the attention example (arrays) next to the trial logs."""
     if example is None:
         return
-    tmp = f"{path}.tmp.npz"
-    np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in example.items() if v is not None})
-    os.replace(tmp, path)
+    from tacit_pipeline.atomic import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, **{k: np.asarray(v) for k, v in example.items() if v is not None})
 
 
 def example_from_npz(path) -> dict | None:

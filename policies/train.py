@@ -91,18 +91,12 @@ def _set_rng_states(states: dict) -> None:
 
 def save_checkpoint_atomic(path: Path, payload: dict) -> None:
     """torch.save to a temporary file beside ``path``, fsync, then ``os.replace`` into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    from tacit_pipeline.atomic import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        torch.save(payload, f)
+        f.flush()
+        os.fsync(f.fileno())
 
 
 def _identity(policy_name: str, cfg: TrainConfig, seed: int, fingerprint: str) -> dict:

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import shutil
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import zarr
+
+from .atomic import atomic_dir_write  # noqa: F401  (re-exported: format.atomic_dir_write)
 
 FORMAT = "tacit-episode"
 FORMAT_VERSION = 1
@@ -152,30 +152,6 @@ def _chunks(path: str, shape: tuple[int, ...]) -> tuple[int, ...]:
     if path in TIME_ARRAYS and len(shape) >= 1:
         return (max(1, min(TIME_CHUNK, shape[0])),) + tuple(shape[1:])
     return tuple(shape)
-
-
-def atomic_dir_write(target: Path, write) -> Path:
-    """Write a directory store aside, then rename it into place (never a half-written store).
-
-    ``write(tmp_path)`` fills a fresh directory; an existing ``target`` is replaced only
-    after the new one is complete.
-    """
-    target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.parent / f".{target.name}.tmp-{uuid.uuid4().hex[:8]}"
-    try:
-        write(tmp)
-        if target.exists():
-            old = target.parent / f".{target.name}.old-{uuid.uuid4().hex[:8]}"
-            os.replace(target, old)
-            os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, target)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-    return target
 
 
 def write_episode(root: str | os.PathLike, ep: Episode) -> Path:

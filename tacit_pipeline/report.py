@@ -27,16 +27,16 @@ from __future__ import annotations
 
 import io
 import os
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import matplotlib.pyplot as plt  # headless: matplotlib picks Agg; notebooks keep their backend
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+import numpy as np
+import pandas as pd
 
-from tacit_pipeline import evaluation as ev  # noqa: E402
-from tacit_pipeline.evaluation import EvalConfig  # noqa: E402
+from tacit_pipeline import evaluation as ev
+from tacit_pipeline.atomic import atomic_write_bytes
+from tacit_pipeline.evaluation import EvalConfig
 
 MISSING = "—"
 POLICY_LABELS = {
@@ -454,22 +454,11 @@ def plot_coverage(coverage):
 # --------------------------------------------------------------------------- writing
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> Path:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
 def _save_fig(fig, path: Path, dpi: int) -> Path:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     plt.close(fig)
-    return _atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | os.PathLike = "reports",
@@ -509,7 +498,7 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         md += [f"No trial logs were given; every cell is '{MISSING}'.", ""]
     for name, title, tab in tables:
         csv = tab.to_csv().encode()
-        files.append(_atomic_write_bytes(out / f"{name}.csv", csv))
+        files.append(atomic_write_bytes(out / f"{name}.csv", csv))
         md += [f"## {title}", "", markdown_table(tab), ""]
 
     figs = []
@@ -520,7 +509,7 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
                              plot_distance_over_time(trials_df, task, cfg)))
                 figs.append((f"fig_offsets_{task}.png", f"{task}: palm offsets at closest approach",
                              plot_closest_offsets(summary, task, cfg)))
-        files.append(_atomic_write_bytes(out / "trial_summary.csv", summary.to_csv(index=False).encode()))
+        files.append(atomic_write_bytes(out / "trial_summary.csv", summary.to_csv(index=False).encode()))
     if coverage is not None and len(coverage_frame(coverage)):
         figs.append(("fig_coverage.png", "label coverage", plot_coverage(coverage)))
     if attention_example is not None:
@@ -535,5 +524,5 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         files.append(_save_fig(fig, out / fname, cfg.dpi))
         md += [f"![{caption}]({fname})", ""]
     text = "\n".join(md)
-    files.append(_atomic_write_bytes(out / "report.md", text.encode()))
+    files.append(atomic_write_bytes(out / "report.md", text.encode()))
     return {"markdown": text, "files": [str(f) for f in files]}
