@@ -9,8 +9,8 @@ from tacit_pipeline.sim.camera import (
     depth_edges,
     look_at_extrinsic,
     pinhole_intrinsics,
-    unproject_depth,
 )
+from tacit_pipeline.clouds import transform_points, unproject_depth
 
 SPHERE_C = np.array([0.55, 0.05, 0.10])
 SPHERE_R = 0.05
@@ -83,7 +83,9 @@ def test_noise_free_points_lie_on_true_surfaces():
     assert depth.shape == (240, 424) and depth.dtype == np.uint16
     assert rgb.shape == (240, 424, 3) and rgb.dtype == np.uint8
     _, gid, _ = cam.cast(data)
-    pts = unproject_depth(depth.astype(np.float64) * cam.depth_scale, cam.intrinsics, cam.extrinsic)
+    # unprojected by the label chain's own functions (stored K and extrinsic), as the issue asks
+    pts = np.full(depth.shape + (3,), np.nan)
+    pts[depth > 0] = transform_points(cam.extrinsic, unproject_depth(depth, cam.depth_scale, cam.intrinsics))
     ball = gid == model.geom("ball").id
     assert ball.sum() > 200
     err = np.abs(np.linalg.norm(pts[ball] - SPHERE_C, axis=1) - SPHERE_R)

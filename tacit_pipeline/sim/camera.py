@@ -88,13 +88,6 @@ def pixel_rays(intrinsics: np.ndarray, width: int, height: int) -> np.ndarray:
     return pix @ np.linalg.inv(intrinsics).T
 
 
-def unproject_depth(depth_m: np.ndarray, intrinsics: np.ndarray, extrinsic: np.ndarray) -> np.ndarray:
-    """World points (H, W, 3) of a z-depth image in metres (Paper §III-A camera points)."""
-    h, w = depth_m.shape
-    cam = pixel_rays(intrinsics, w, h) * depth_m[..., None]
-    return cam @ extrinsic[:3, :3].T + extrinsic[:3, 3]
-
-
 def depth_noise_sigma(z: np.ndarray, coeff: float, floor: float = 0.0) -> np.ndarray:
     """Stereo depth noise: sigma grows with the square of range, sigma = hypot(c z^2, floor)."""
     quad = coeff * np.square(z)
