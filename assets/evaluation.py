@@ -6,11 +6,11 @@ import dagster as dg
 import pandas as pd
 
 from policies.closed_loop import ClosedLoopConfig, evaluate_checkpoint, example_from_npz, example_to_npz
-from tacit_pipeline import evaluation as ev
-from tacit_pipeline.coverage import label_coverage
-from tacit_pipeline.report import render_report
-from tacit_pipeline.rollout import RolloutConfig, write_parquet_atomic
-from tacit_pipeline.training_set import read_labels_store
+from tacit_pipeline.evaluation import metrics as ev
+from tacit_pipeline.labels.coverage import label_coverage
+from tacit_pipeline.evaluation.report import render_report
+from tacit_pipeline.evaluation.rollout import RolloutConfig, write_parquet_atomic
+from tacit_pipeline.labels.training_set import read_labels_store
 
 from .labels import labels_path, observation_config
 from .plots import png_markdown

@@ -5,12 +5,12 @@ from pathlib import Path
 import dagster as dg
 import pandas as pd
 
-from tacit_pipeline import format as fmt
-from tacit_pipeline.atomic import atomic_write_bytes
-from tacit_pipeline.coverage import label_coverage
-from tacit_pipeline.label_plots import best_target_frame, plot_area_events, plot_target_overlay
-from tacit_pipeline.observation import ObservationConfig, balance_contact_budget, episode_labels
-from tacit_pipeline.training_set import read_labels_store, write_labels_store, write_training_set
+from tacit_pipeline.episodes import format as fmt
+from tacit_pipeline.common.atomic import atomic_write_bytes
+from tacit_pipeline.labels.coverage import label_coverage
+from tacit_pipeline.labels.plots import best_target_frame, plot_area_events, plot_target_overlay
+from tacit_pipeline.labels.observation import ObservationConfig, balance_contact_budget, episode_labels
+from tacit_pipeline.labels.training_set import read_labels_store, write_labels_store, write_training_set
 
 from .plots import fig_png, png_markdown
 from .resources import TASKS, TacitSettings, write_json_atomic

@@ -7,8 +7,8 @@ import numpy as np
 import pandas as pd
 import zarr
 
-from tacit_pipeline.format import list_episodes
-from tacit_pipeline.validate import validate_episode
+from tacit_pipeline.episodes.format import list_episodes
+from tacit_pipeline.episodes.validate import validate_episode
 
 from .plots import png_markdown, rgb_depth_figure
 from .resources import TASKS, TacitSettings, write_json_atomic

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import dagster as dg
 
-from tacit_pipeline.atomic import atomic_write_bytes
+from tacit_pipeline.common.atomic import atomic_write_bytes
 
 TASKS = ("ball", "peg")
 

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tacit_pipeline import format as fmt
-from tacit_pipeline.observation import ObservationConfig, episode_labels
+from tacit_pipeline.episodes import format as fmt
+from tacit_pipeline.labels.observation import ObservationConfig, episode_labels
 
 CHAIN_ARRAYS = {
     "camera/depth", "tactile/depth", "tactile/force", "tactile/valid", "robot/fingertip_poses", "robot/state",

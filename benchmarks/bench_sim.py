@@ -7,7 +7,7 @@ from pathlib import Path
 
 
 def run(task: str = "ball", seed: int = 0, out: Path | None = None) -> dict:
-    from tacit_pipeline.format import write_episode
+    from tacit_pipeline.episodes.format import write_episode
     from tacit_pipeline.sim.config import SimConfig
     from tacit_pipeline.sim.expert import generate_demo
 

@@ -17,8 +17,8 @@ import numpy as np
 def run(roots) -> dict:
     from assets.labels import observation_config
     from assets.resources import TacitSettings
-    from tacit_pipeline.format import list_episodes, read_episode
-    from tacit_pipeline.observation import episode_labels
+    from tacit_pipeline.episodes.format import list_episodes, read_episode
+    from tacit_pipeline.labels.observation import episode_labels
     from tacit_pipeline.sim.config import SimConfig
     from tacit_pipeline.sim.tasks import surface_distance
 

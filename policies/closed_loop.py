@@ -1,7 +1,7 @@
 """Closed-loop evaluation of a trained checkpoint in the built-in simulator (§IV-D).
 
 ``evaluate_checkpoint`` runs the paper's trial design (five placements x two trials x three
-sessions) with ``tacit_pipeline.rollout``; sessions run in parallel worker processes (one
+sessions) with ``tacit_pipeline.evaluation.rollout``; sessions run in parallel worker processes (one
 core each), each loading the checkpoint itself. The policy sees exactly what a recorded
 demonstration gives the training set: ``observation_from_frame`` of each simulator frame.
 """
@@ -25,9 +25,9 @@ class ClosedLoopConfig:
     workers: int = 2  # worker processes (sessions run in parallel)
     torch_threads: int = 1  # per worker
     attention_at_s: float = 4.0  # time of the attention-before-touch example frame
-    rollout: object = None  # tacit_pipeline.rollout.RolloutConfig (None: the paper's)
+    rollout: object = None  # tacit_pipeline.evaluation.rollout.RolloutConfig (None: the paper's)
     sim: object = None  # tacit_pipeline.sim.config.SimConfig (None: defaults)
-    observation: object = None  # tacit_pipeline.observation.ObservationConfig (None: defaults)
+    observation: object = None  # tacit_pipeline.labels.observation.ObservationConfig (None: defaults)
     extra_meta: dict = field(default_factory=dict)
 
 
@@ -47,8 +47,8 @@ class HeldoutEnv:
 
 
 def _configs(task: str, cfg: ClosedLoopConfig):
-    from tacit_pipeline.observation import ObservationConfig
-    from tacit_pipeline.rollout import RolloutConfig
+    from tacit_pipeline.labels.observation import ObservationConfig
+    from tacit_pipeline.evaluation.rollout import RolloutConfig
     from tacit_pipeline.sim.tasks import HELDOUT
 
     rc = cfg.rollout or RolloutConfig()
@@ -63,8 +63,8 @@ def _run_session(args) -> tuple[pd.DataFrame, dict | None]:
     checkpoint, task, meta, cfg, session_index = args
     import torch
 
-    from tacit_pipeline.observation import observation_from_frame
-    from tacit_pipeline.rollout import AttentionRecorder, run_trials
+    from tacit_pipeline.labels.observation import observation_from_frame
+    from tacit_pipeline.evaluation.rollout import AttentionRecorder, run_trials
     from tacit_pipeline.sim.env import SimEnv
 
     from .train import load_policy
@@ -130,7 +130,7 @@ def example_to_npz(example: dict | None, path) -> None:
     """Persist the attention example (arrays) next to the trial logs."""
     if example is None:
         return
-    from tacit_pipeline.atomic import atomic_path
+    from tacit_pipeline.common.atomic import atomic_path
 
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **{k: np.asarray(v) for k, v in example.items() if v is not None})

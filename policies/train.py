@@ -91,7 +91,7 @@ def _set_rng_states(states: dict) -> None:
 
 def save_checkpoint_atomic(path: Path, payload: dict) -> None:
     """torch.save to a temporary file beside ``path``, fsync, then ``os.replace`` into place."""
-    from tacit_pipeline.atomic import atomic_path
+    from tacit_pipeline.common.atomic import atomic_path
 
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         torch.save(payload, f)

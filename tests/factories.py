@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tacit_pipeline.format import Episode
+from tacit_pipeline.episodes.format import Episode
 
 
 def pose(t=(0.0, 0.0, 0.0)) -> np.ndarray:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tacit_pipeline.format import Episode
+from tacit_pipeline.episodes.format import Episode
 
 K = np.array([[60.0, 0.0, 32.0], [0.0, 60.0, 24.0], [0.0, 0.0, 1.0]])
 HEIGHT, WIDTH = 48, 64

@@ -10,7 +10,7 @@ import numpy as np
 
 from assets.definitions import defs
 from assets.resources import TacitSettings
-from tacit_pipeline.format import write_episode
+from tacit_pipeline.episodes.format import write_episode
 
 from .label_factories import make_episode, schedule
 

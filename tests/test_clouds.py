@@ -14,7 +14,7 @@ from tests.label_factories import (
     schedule,
 )
 
-from tacit_pipeline.clouds import (
+from tacit_pipeline.labels.clouds import (
     CloudConfig,
     crop_box,
     farthest_point_sample,
@@ -23,7 +23,7 @@ from tacit_pipeline.clouds import (
     unproject_depth,
     voxel_filter,
 )
-from tacit_pipeline.taxels import six_channel_cloud, tactile_world_points
+from tacit_pipeline.labels.taxels import six_channel_cloud, tactile_world_points
 
 
 def _rot_z(angle: float) -> np.ndarray:
@@ -138,8 +138,8 @@ def test_six_channel_cloud_layout():
 
 
 def test_observation_from_frame_equals_episode_labels_frame():
-    from tacit_pipeline.format import ARRAYS
-    from tacit_pipeline.observation import episode_calibration, episode_labels, observation_from_frame
+    from tacit_pipeline.episodes.format import ARRAYS
+    from tacit_pipeline.labels.observation import episode_calibration, episode_labels, observation_from_frame
 
     ep = make_episode(schedule(12, 3, [(4, 9, 1, 30)]))
     lb = episode_labels(ep)
@@ -155,7 +155,7 @@ def test_observation_from_frame_equals_episode_labels_frame():
 
 
 def test_fused_world_points_equal_the_composition():
-    from tacit_pipeline.clouds import cropped_world_points
+    from tacit_pipeline.labels.clouds import cropped_world_points
 
     depth = render_depth(scale=2)
     depth[::7, ::5] = 0  # holes
@@ -182,7 +182,7 @@ def test_optional_outlier_removal_drops_an_isolated_return():
 
 def _per_frame_clouds(depth, scale, Kx, E, cfg):
     """The per-frame reference composition: fused unprojection + crop, voxel filter, FPS."""
-    from tacit_pipeline.clouds import cropped_world_points
+    from tacit_pipeline.labels.clouds import cropped_world_points
 
     q = voxel_filter(cropped_world_points(depth, scale, Kx, E, cfg.crop_min, cfg.crop_max), cfg.voxel_size)
     idx = farthest_point_sample(q, max(cfg.n_camera, cfg.n_dp3), cfg.fps_start_idx, cfg.fps_height)
@@ -199,7 +199,7 @@ def _moving_sphere_frames(n: int = 5) -> np.ndarray:
 
 
 def test_episode_clouds_equal_the_per_frame_composition_bit_for_bit():
-    from tacit_pipeline.clouds import cropped_world_points, episode_clouds
+    from tacit_pipeline.labels.clouds import cropped_world_points, episode_clouds
 
     depth = _moving_sphere_frames()
     K2 = K.copy()
@@ -235,7 +235,7 @@ def test_episode_clouds_equal_the_per_frame_composition_bit_for_bit():
 
 
 def test_episode_clouds_name_the_first_empty_frame():
-    from tacit_pipeline.clouds import episode_clouds
+    from tacit_pipeline.labels.clouds import episode_clouds
 
     depth = _moving_sphere_frames(4)
     depth[2] = 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tacit_pipeline.contact import (
+from tacit_pipeline.labels.contact import (
     ContactEvent,
     EventConfig,
     active_cells,
@@ -171,7 +171,7 @@ def test_bad_shapes_raise():
 def test_event_config_fields_are_exactly_the_spec_rules():
     import dataclasses
 
-    from tacit_pipeline.contact import ContactConfig
+    from tacit_pipeline.labels.contact import ContactConfig
 
     assert [f.name for f in dataclasses.fields(EventConfig)] == [
         "theta_on", "theta_off", "n_on", "n_off", "min_frames", "merge_gap", "median_window"]

@@ -5,8 +5,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tacit_pipeline import evaluation as ev
-from tacit_pipeline.evaluation import EvalConfig
+from tacit_pipeline.evaluation import metrics as ev
+from tacit_pipeline.evaluation.metrics import EvalConfig
 
 FPS = 20
 

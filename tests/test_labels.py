@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tacit_pipeline.contact import ContactEvent
-from tacit_pipeline.coverage import label_coverage
-from tacit_pipeline.labels import (
+from tacit_pipeline.labels.contact import ContactEvent
+from tacit_pipeline.labels.coverage import label_coverage
+from tacit_pipeline.labels.targets import (
     LabelConfig,
     budget_subsample,
     contact_targets,
@@ -16,7 +16,7 @@ from tacit_pipeline.labels import (
     support_score,
     tacit_targets,
 )
-from tacit_pipeline.observation import ObservationConfig, balance_contact_budget, episode_labels
+from tacit_pipeline.labels.observation import ObservationConfig, balance_contact_budget, episode_labels
 from tests.label_factories import default_fingertips, make_episode, pressed_centroid, schedule
 
 

@@ -6,8 +6,8 @@ import pandas as pd
 import pytest
 import torch
 
-from tacit_pipeline import evaluation as ev
-from tacit_pipeline.rollout import RolloutConfig, run_trial, run_trials, trial_seed, write_parquet_atomic
+from tacit_pipeline.evaluation import metrics as ev
+from tacit_pipeline.evaluation.rollout import RolloutConfig, run_trial, run_trials, trial_seed, write_parquet_atomic
 
 D = 23
 REST, PRESSED = 0.0090, 0.0080
@@ -224,7 +224,7 @@ def test_module_policy_gets_generator_only_when_forward_names_it():
 
 
 def test_attention_recorder_keeps_one_pre_touch_frame():
-    from tacit_pipeline.rollout import AttentionRecorder
+    from tacit_pipeline.evaluation.rollout import AttentionRecorder
 
     class WeightPolicy(FakePolicy):
         def __call__(self, obs, generator=None):

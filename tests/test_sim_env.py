@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from tacit_pipeline.format import DTYPES, TIME_ARRAYS
+from tacit_pipeline.episodes.format import DTYPES, TIME_ARRAYS
 from tacit_pipeline.sim.camera import CameraConfig
 from tacit_pipeline.sim.config import SimConfig
 from tacit_pipeline.sim.env import SimEnv

@@ -6,8 +6,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from tacit_pipeline.format import list_episodes, read_episode
-from tacit_pipeline.observation import ObservationConfig, episode_labels
+from tacit_pipeline.episodes.format import list_episodes, read_episode
+from tacit_pipeline.labels.observation import ObservationConfig, episode_labels
 from tacit_pipeline.sim.camera import CameraConfig
 from tacit_pipeline.sim.cli import demo_schedule, generate_dataset, main
 from tacit_pipeline.sim.config import SimConfig

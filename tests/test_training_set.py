@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import zarr
 
-from tacit_pipeline import format as fmt
-from tacit_pipeline.observation import ObservationConfig, episode_labels, observation_from_frame
-from tacit_pipeline.training_set import read_labels_store, read_training_set, write_labels_store, write_training_set
+from tacit_pipeline.episodes import format as fmt
+from tacit_pipeline.labels.observation import ObservationConfig, episode_labels, observation_from_frame
+from tacit_pipeline.labels.training_set import read_labels_store, read_training_set, write_labels_store, write_training_set
 from tests.label_factories import make_episode, schedule
 
 
@@ -101,7 +101,7 @@ def test_missing_calibration_names_the_episode():
 
 
 def test_empty_crop_in_an_episode_names_episode_and_frame():
-    from tacit_pipeline.clouds import CloudConfig
+    from tacit_pipeline.labels.clouds import CloudConfig
 
     ep = make_episode(np.zeros((3, 3), dtype=np.int64), episode_id="ep-far")
     cfg = ObservationConfig(cloud=CloudConfig(crop_min=(2.0, 2.0, 2.0), crop_max=(3.0, 3.0, 3.0)))

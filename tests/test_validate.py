@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import zarr
 
-from tacit_pipeline.format import read_episode, write_episode
-from tacit_pipeline.validate import main, validate_episode
+from tacit_pipeline.episodes.format import read_episode, write_episode
+from tacit_pipeline.episodes.validate import main, validate_episode
 
 from .factories import tiny_episode
 

@@ -14,10 +14,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..format import write_episode
-from .config import SimConfig
-from .expert import generate_demo
-from .tasks import PLACEMENTS, TASKS, check_task
+from tacit_pipeline.episodes.format import write_episode
+from tacit_pipeline.sim.config import SimConfig
+from tacit_pipeline.sim.expert import generate_demo
+from tacit_pipeline.sim.tasks import PLACEMENTS, TASKS, check_task
 
 
 def demo_schedule(task: str, n: int, seed: int) -> list[tuple[int, int]]:

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .camera import CameraConfig
-from .robot import RobotConfig
-from .tactile import TactileConfig
+from tacit_pipeline.sim.camera import CameraConfig
+from tacit_pipeline.sim.robot import RobotConfig
+from tacit_pipeline.sim.tactile import TactileConfig
 
 
 # front camera framing the workspace (objects, basket / fixture) at about 0.75 m, as a table-mounted D455

@@ -25,11 +25,11 @@ from dataclasses import dataclass
 import mink
 import numpy as np
 
-from ..format import Episode
-from .config import ExpertConfig, SimConfig
-from .env import SimEnv
-from .robot import FINGERS, N_JOINTS, home_q, ik_model
-from .tasks import target_xy
+from tacit_pipeline.episodes.format import Episode
+from tacit_pipeline.sim.config import ExpertConfig, SimConfig
+from tacit_pipeline.sim.env import SimEnv
+from tacit_pipeline.sim.robot import FINGERS, N_JOINTS, home_q, ik_model
+from tacit_pipeline.sim.tasks import target_xy
 
 PALM_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # palm +z = world -z
 

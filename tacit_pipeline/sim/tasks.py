@@ -18,8 +18,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from .config import SimConfig, TaskConfig
-from .robot import actuators_xml, arm_xml
+from tacit_pipeline.sim.config import SimConfig, TaskConfig
+from tacit_pipeline.sim.robot import actuators_xml, arm_xml
 
 TASKS = ("ball", "peg")
 _CENTRE = np.array([0.52, 0.04])

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .contact import ContactEvent
+from tacit_pipeline.labels.contact import ContactEvent
 
 
 @dataclass(frozen=True)

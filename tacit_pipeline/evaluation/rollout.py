@@ -271,7 +271,7 @@ def write_parquet_atomic(df: pd.DataFrame, path: str | os.PathLike) -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from .atomic import atomic_path
+    from tacit_pipeline.common.atomic import atomic_path
 
     with atomic_path(path) as tmp:
         pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp)

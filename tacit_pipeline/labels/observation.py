@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import format as fmt
-from .clouds import CloudConfig, episode_clouds, frame_clouds
-from .contact import (
+from tacit_pipeline.episodes import format as fmt
+from tacit_pipeline.labels.clouds import CloudConfig, episode_clouds, frame_clouds
+from tacit_pipeline.labels.contact import (
     ContactConfig,
     ContactEvent,
     EventConfig,
@@ -27,8 +27,8 @@ from .contact import (
     frame_validity,
     onset_centroid,
 )
-from .labels import LabelConfig, budget_subsample, contact_targets, supervising_events, tacit_targets
-from .taxels import six_channel_cloud, tactile_world_points
+from tacit_pipeline.labels.targets import LabelConfig, budget_subsample, contact_targets, supervising_events, tacit_targets
+from tacit_pipeline.labels.taxels import six_channel_cloud, tactile_world_points
 
 CALIBRATION_KEYS = ("intrinsics", "extrinsic", "depth_scale", "taxel_positions", "sensor_to_fingertip")
 

@@ -2,7 +2,7 @@
 
 ``validate_episode(path)`` returns a list of one-line faults, each naming the episode, the
 array or attribute, and what was expected; an empty list means the episode is valid.
-``python -m tacit_pipeline.validate ROOT_OR_EPISODE...`` prints them and exits 1 on any.
+``python -m tacit_pipeline.episodes.validate ROOT_OR_EPISODE...`` prints them and exits 1 on any.
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import zarr
 
-from .format import DTYPES, FINGERTIPS, FORMAT, FORMAT_VERSION, JOINTS_PER_ARM, SENSED, TAXEL_GRID, list_episodes
+from tacit_pipeline.episodes.format import DTYPES, FINGERTIPS, FORMAT, FORMAT_VERSION, JOINTS_PER_ARM, SENSED, TAXEL_GRID, list_episodes
 
 
 @dataclass(frozen=True)

@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 import zarr
 
-from . import format as fmt
-from .contact import ContactEvent
-from .observation import EpisodeLabels
+from tacit_pipeline.episodes import format as fmt
+from tacit_pipeline.labels.contact import ContactEvent
+from tacit_pipeline.labels.observation import EpisodeLabels
 
 TRAINING_SET_FORMAT = "tacit-training-set"
 LABELS_FORMAT = "tacit-labels"

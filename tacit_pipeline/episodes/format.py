@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import zarr
 
-from .atomic import atomic_dir_write  # noqa: F401  (re-exported: format.atomic_dir_write)
+from tacit_pipeline.common.atomic import atomic_dir_write  # noqa: F401  (re-exported: format.atomic_dir_write)
 
 FORMAT = "tacit-episode"
 FORMAT_VERSION = 1

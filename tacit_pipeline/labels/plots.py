@@ -9,8 +9,8 @@ from __future__ import annotations
 import matplotlib.pyplot as plt  # headless: matplotlib picks Agg; notebooks keep their backend
 import numpy as np
 
-from .contact import EventConfig
-from .report import plot_attention_overlay
+from tacit_pipeline.labels.contact import EventConfig
+from tacit_pipeline.common.figures import plot_attention_overlay
 
 
 def plot_area_events(labels, events_config: EventConfig = EventConfig(), hand: int = 0):

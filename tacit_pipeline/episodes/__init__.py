@@ -1,0 +1,1 @@
+"""Layer 1: the raw episode format (docs/data-format.md) and its validator. Imports ``common`` only."""
