@@ -22,7 +22,7 @@ SPLITS = {"rollouts": "primary", "heldout_rollouts": "heldout"}
 
 
 def rollout_path(settings: TacitSettings, task: str, split: str, policy: str, seed: int) -> Path:
-    return settings.task_dir(task) / "rollouts" / settings.profile / split / f"{policy}_seed{seed}.parquet"
+    return settings.layout().rollout(task, settings.profile, split, policy, seed)
 
 
 def rollout_config(settings: TacitSettings) -> RolloutConfig:
@@ -75,7 +75,7 @@ def report_asset(task: str) -> dg.AssetsDefinition:
               description="The paper's Tables II, III, VI, the held-out table, label coverage and the figures, "
                           "from whichever rollouts of this task exist (missing cells show as —).")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
-        base = settings.task_dir(task) / "rollouts" / settings.profile
+        base = settings.layout().rollouts_dir(task, settings.profile)
         files = sorted(base.glob("*/*.parquet"))
         logs = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True) if files else None
         context.log.info(f"{task}: report over {len(files)} rollout files")

@@ -9,32 +9,46 @@ from tacit_pipeline.episodes import format as fmt
 from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.labels.coverage import label_coverage
 from tacit_pipeline.labels.plots import best_target_frame, plot_area_events, plot_target_overlay
-from tacit_pipeline.labels.observation import ObservationConfig, balance_contact_budget, episode_labels
-from tacit_pipeline.labels.training_set import read_labels_store, write_labels_store, write_training_set
+from tacit_pipeline.labels.observation import (
+    ObservationConfig,
+    balance_contact_budget,
+    episode_calibration,
+    episode_labels,
+    observation_record,
+    with_calibration_workspace,
+)
+from tacit_pipeline.labels.training_set import (
+    read_labels_store,
+    read_observation_record,
+    write_labels_store,
+    write_training_set,
+)
 
-from .plots import fig_png, png_markdown
+from .plots import figure_markdown
 from .resources import TASKS, TacitSettings, write_json_atomic
 
 
 def observation_config(settings: TacitSettings) -> ObservationConfig:
-    """Label-chain config of the run (θ_on etc. from settings; everything else the SPEC's defaults)."""
+    """Label-chain config of the run (θ_on and an explicit crop from settings; everything else the SPEC's
+    defaults; crop None: each episode's workspace box)."""
     from dataclasses import replace
 
     cfg = ObservationConfig()
-    return replace(cfg, events=replace(cfg.events, theta_on=settings.theta_on),
-                   cloud=replace(cfg.cloud, crop_min=tuple(settings.crop_min), crop_max=tuple(settings.crop_max)))
+    crop = {} if settings.crop_min is None or settings.crop_max is None else \
+        {"crop_min": tuple(settings.crop_min), "crop_max": tuple(settings.crop_max)}
+    return replace(cfg, events=replace(cfg.events, theta_on=settings.theta_on), cloud=replace(cfg.cloud, **crop))
 
 
 def labels_path(settings: TacitSettings, task: str) -> Path:
-    return settings.task_dir(task) / "labels.zarr"
+    return settings.layout().labels(task)
 
 
 def training_set_path(settings: TacitSettings, task: str) -> Path:
-    return settings.task_dir(task) / "training_set.zarr"
+    return settings.layout().training_set(task)
 
 
 def bad_episodes_path(settings: TacitSettings, task: str) -> Path:
-    return settings.task_dir(task) / "labels_bad_episodes.json"
+    return settings.layout().bad_episodes(task)
 
 
 def labels_asset(task: str) -> dg.AssetsDefinition:
@@ -44,10 +58,13 @@ def labels_asset(task: str) -> dg.AssetsDefinition:
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         cfg = observation_config(settings)
         paths = settings.raw_episode_paths(task)
-        labels, bad = [], []
+        labels, bad, record = [], [], None
         for i, p in enumerate(paths):
             try:
                 ep = fmt.read_episode(p)
+                if record is None:  # the first episode fixes the crop box of the whole set (its workspace)
+                    cfg = with_calibration_workspace(cfg, episode_calibration(ep), ep.episode_id)
+                    record = observation_record(cfg, episode_calibration(ep))
                 lb = episode_labels(ep, cfg)
             except ValueError as exc:
                 if not settings.skip_bad_episodes:
@@ -61,7 +78,7 @@ def labels_asset(task: str) -> dg.AssetsDefinition:
         if not labels:
             raise ValueError(f"task {task}: no episode yielded labels ({len(bad)} bad)")
         labels = balance_contact_budget(labels, cfg)
-        write_labels_store(labels_path(settings, task), labels)
+        write_labels_store(labels_path(settings, task), labels, observation=record)
         write_json_atomic(bad_episodes_path(settings, task), {"bad": bad})
         cov = label_coverage(labels)
         # figures on the first episode with an event (else the first)
@@ -74,14 +91,14 @@ def labels_asset(task: str) -> dg.AssetsDefinition:
             "supervised_frames": int(sum(int(x.tacit_mask.sum()) for x in labels)),
             "contact_frames": int(sum(int(x.contact_mask.sum()) for x in labels)),
             "coverage": dg.MetadataValue.md(cov.to_markdown()),
-            "area_events_plot": png_markdown(fig_png(plot_area_events(lb, cfg.events)), f"ã_t and events, {lb.episode_id}"),
+            "area_events_plot": figure_markdown(plot_area_events(lb, cfg.events), f"ã_t and events, {lb.episode_id}"),
             "path": dg.MetadataValue.path(str(labels_path(settings, task))),
         }
         frame = best_target_frame(lb)
         if frame is not None:
             ep = fmt.read_episode(next(p for p in paths if p.name == f"{lb.episode_id}.zarr"), arrays={"camera/rgb"})
             fig = plot_target_overlay(ep.rgb[frame], ep.intrinsics, ep.extrinsic, lb, frame)
-            md["target_overlay"] = png_markdown(fig_png(fig), "Gaussian target on RGB (Fig. 1)")
+            md["target_overlay"] = figure_markdown(fig, "Gaussian target on RGB (Fig. 1)")
         return dg.MaterializeResult(metadata=md)
 
     return _asset
@@ -105,7 +122,7 @@ def coverage_asset(task: str) -> dg.AssetsDefinition:
         labels = read_labels_store(labels_path(settings, task))
         cov = label_coverage(labels)
         cov.insert(0, "task", task)
-        out = settings.task_dir(task) / "label_coverage.csv"
+        out = settings.layout().label_coverage(task)
         atomic_write_bytes(out, cov.to_csv(index_label="variant").encode())
         per_demo = pd.DataFrame([{"episode": x.episode_id, "events": x.n_events, "frames": x.n_frames,
                                   "tacit_frames": int(x.tacit_mask.sum()), "contact_frames": int(x.contact_mask.sum()),
@@ -127,7 +144,9 @@ def training_set_asset(task: str) -> dg.AssetsDefinition:
               description="Policy clouds, state, action, targets and masks in the DP3 replay-buffer layout.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         labels = read_labels_store(labels_path(settings, task))
-        path = write_training_set(training_set_path(settings, task), labels, meta={"source_labels": str(labels_path(settings, task))})
+        path = write_training_set(training_set_path(settings, task), labels,
+                                  meta={"source_labels": str(labels_path(settings, task))},
+                                  observation=read_observation_record(labels_path(settings, task)))
         import zarr
 
         g = zarr.open_group(str(path), mode="r")

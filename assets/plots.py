@@ -1,22 +1,13 @@
-"""Figures as PNG inside Markdown metadata."""
+"""Figures as PNG inside Markdown metadata (the Dagster side of ``tacit_pipeline.common.figures``)."""
 from __future__ import annotations
 
 import base64
-import io
 
-import matplotlib
+import dagster as dg
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import dagster as dg  # noqa: E402
+from tacit_pipeline.common.figures import figure_png
 
-
-def fig_png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
-    plt.close(fig)
-    return buf.getvalue()
+METADATA_DPI = 90  # resolution of the figures previewed in the Dagster UI
 
 
 def png_markdown(png: bytes, title: str = "") -> dg.MetadataValue:
@@ -24,14 +15,6 @@ def png_markdown(png: bytes, title: str = "") -> dg.MetadataValue:
     return dg.MetadataValue.md(f"{title}\n\n![{title}](data:image/png;base64,{b64})")
 
 
-def rgb_depth_figure(rgb: np.ndarray, depth_m: np.ndarray, title: str) -> bytes:
-    fig, ax = plt.subplots(1, 2, figsize=(9, 2.8))
-    ax[0].imshow(rgb)
-    ax[0].set_title(f"{title}: RGB")
-    d = np.where(depth_m > 0, depth_m, np.nan)
-    im = ax[1].imshow(d, cmap="viridis")
-    ax[1].set_title("depth (m), 0 = no return")
-    fig.colorbar(im, ax=ax[1], fraction=0.046)
-    for a in ax:
-        a.axis("off")
-    return fig_png(fig)
+def figure_markdown(fig, title: str = "") -> dg.MetadataValue:
+    """A matplotlib figure as a PNG inside Markdown metadata (the figure is closed)."""
+    return png_markdown(figure_png(fig, dpi=METADATA_DPI, tight=True), title)

@@ -10,7 +10,9 @@ import zarr
 from tacit_pipeline.episodes.format import list_episodes
 from tacit_pipeline.episodes.validate import validate_episode
 
-from .plots import png_markdown, rgb_depth_figure
+from tacit_pipeline.common.figures import rgb_depth_figure
+
+from .plots import figure_markdown
 from .resources import TASKS, TacitSettings, write_json_atomic
 
 
@@ -67,7 +69,7 @@ def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
         table = _episode_table(paths)
         g = zarr.open_group(str(paths[0]), mode="r")
         mid = g["time"].shape[0] // 2
-        png = rgb_depth_figure(g["camera/rgb"][mid], g["camera/depth"][mid] * g["camera/depth"].attrs["depth_scale"],
+        fig = rgb_depth_figure(g["camera/rgb"][mid], g["camera/depth"][mid] * g["camera/depth"].attrs["depth_scale"],
                                f"{paths[0].name} frame {mid}")
         md = {
             "source": source,
@@ -75,7 +77,7 @@ def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
             "frames": int(table.frames.sum()),
             "duration_s": float(table.duration_s.sum()),
             "placements": dg.MetadataValue.md(table.to_markdown(index=False)),
-            "frame_preview": png_markdown(png, "RGB and depth"),
+            "frame_preview": figure_markdown(fig, "RGB and depth"),
         }
         if table.success.notna().any():
             md["expert_success_rate"] = float(np.mean(table.success.astype(bool)))

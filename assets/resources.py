@@ -8,6 +8,9 @@ from pathlib import Path
 import dagster as dg
 
 from tacit_pipeline.common.atomic import atomic_write_bytes
+from tacit_pipeline.common.paths import DataLayout
+from tacit_pipeline.common.protocol import PROTOCOL
+from tacit_pipeline.labels.contact import EventConfig
 
 TASKS = ("ball", "peg")
 
@@ -27,28 +30,32 @@ class TacitSettings(dg.ConfigurableResource):
     camera_height: int = int(os.environ.get("TACIT_CAMERA_HEIGHT", "240"))
     recorded_dirs: dict[str, str] = {}
     profile: str = os.environ.get("TACIT_PROFILE", "cpu")
-    # workspace crop of the camera clouds (world, m). Default: the simulator's table workspace,
-    # cropped above the table top (z = 0) by more than its depth noise, as DP3 crops the table.
-    crop_min: list[float] = [0.15, -0.45, 0.012]
-    crop_max: list[float] = [1.0, 0.45, 0.7]
-    theta_on: float = 5.0  # cells; SPEC §3: 5 for robot-like data (ours, 20 Hz sim), 20 at the paper's sim scale
+    # workspace crop of the camera clouds (world, m). None: each episode's own workspace box (the simulator's
+    # task writes its table workspace into the episode attributes; recorded data may too).
+    crop_min: list[float] | None = None
+    crop_max: list[float] | None = None
+    theta_on: float = EventConfig.theta_on  # cells; SPEC §3: 5 for robot-like data (ours, 20 Hz sim), 20 at paper sim scale
     train_max_steps: int = int(os.environ.get("TACIT_TRAIN_MAX_STEPS", "0"))  # 0: the profile's budget
     observe_every: int = 50  # training steps per context.log line / AssetObservation
     eval_workers: int = int(os.environ.get("TACIT_EVAL_WORKERS", "2"))  # parallel sessions (one core each)
     eval_sessions: int = int(os.environ.get("TACIT_EVAL_SESSIONS", "3"))  # paper: three sessions
     eval_trials_per_placement: int = int(os.environ.get("TACIT_EVAL_TRIALS", "2"))  # paper: two
-    eval_horizon_s: float = float(os.environ.get("TACIT_EVAL_HORIZON_S", "30"))  # paper: 30 s
+    eval_horizon_s: float = float(os.environ.get("TACIT_EVAL_HORIZON_S", PROTOCOL.horizon_s))  # paper: 30 s
     reports_dir: str = os.environ.get("TACIT_REPORTS_DIR", "reports")
     skip_bad_episodes: bool = False  # True: malformed episodes are skipped and listed by a failing check
 
+    def layout(self) -> DataLayout:
+        """Every path of the run (``<root>/<task>/...``)."""
+        return DataLayout(self.root)
+
     def task_dir(self, task: str) -> Path:
-        return Path(self.root) / task
+        return self.layout().task_dir(task)
 
     def sim_raw_dir(self, task: str) -> Path:
-        return self.task_dir(task) / "raw"
+        return self.layout().raw_dir(task)
 
     def manifest_path(self, task: str) -> Path:
-        return self.task_dir(task) / "raw_manifest.json"
+        return self.layout().raw_manifest(task)
 
     def raw_episode_paths(self, task: str) -> list[Path]:
         """Episode stores of the last materialised raw asset of ``task``."""

@@ -25,7 +25,7 @@ def partition_policy_seed(context) -> tuple[str, int]:
 
 
 def checkpoint_dir(settings: TacitSettings, task: str, policy: str, seed: int) -> Path:
-    return settings.task_dir(task) / "policies" / settings.profile / policy / f"seed{seed}"
+    return settings.layout().checkpoint_dir(task, settings.profile, policy, seed)
 
 
 def policy_asset(task: str) -> dg.AssetsDefinition:

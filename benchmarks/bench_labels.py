@@ -10,7 +10,7 @@ Figures, in seconds over all given episodes:
 Goals: chain <= 4 x read, open3d >= 10 x chain.
 
 Usage: python -m benchmarks.bench_labels [--crop X0,Y0,Z0,X1,Y1,Z1] [--open3d-frames N] EPISODE.zarr|EPISODE_DIR ...
-(``--crop`` sets the workspace box, e.g. the assets' 0.15,-0.45,0.012,1.0,0.45,0.7;
+(``--crop`` sets the workspace box; default each episode's own, as the assets use it;
 ``--open3d-frames`` times the open3d recipe on N frames per episode and extrapolates.)
 """
 from __future__ import annotations
@@ -23,7 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from tacit_pipeline.episodes import format as fmt
-from tacit_pipeline.labels.observation import ObservationConfig, episode_labels
+from tacit_pipeline.labels.observation import (
+    ObservationConfig,
+    episode_calibration,
+    episode_labels,
+    with_calibration_workspace,
+)
 
 CHAIN_ARRAYS = {
     "camera/depth", "tactile/depth", "tactile/force", "tactile/valid", "robot/fingertip_poses", "robot/state",
@@ -41,7 +46,8 @@ def open3d_recipe(ep: fmt.Episode, config: ObservationConfig, max_frames: int | 
     K = ep.intrinsics
     intr = o3d.camera.PinholeCameraIntrinsic(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
     world_to_camera = np.linalg.inv(ep.extrinsic)
-    box = o3d.geometry.AxisAlignedBoundingBox(np.asarray(config.cloud.crop_min, float), np.asarray(config.cloud.crop_max, float))
+    cloud = with_calibration_workspace(config, episode_calibration(ep), ep.episode_id).cloud
+    box = o3d.geometry.AxisAlignedBoundingBox(np.asarray(cloud.crop_min, float), np.asarray(cloud.crop_max, float))
     start = time.perf_counter()
     for t in range(T):
         img = o3d.geometry.Image(ep.depth[t].astype(np.uint16))  # native byte order for open3d

@@ -23,6 +23,7 @@ import torch
 
 from policies import make_policy, policy_config
 from policies.normalizer import fit_stats
+from tacit_pipeline.labels.targets import LabelConfig, gaussian_target
 
 
 def synthetic_batch(name: str, profile: str, batch_size: int, seed: int = 0) -> dict:
@@ -36,7 +37,7 @@ def synthetic_batch(name: str, profile: str, batch_size: int, seed: int = 0) -> 
     cloud[:, m:, :3] = rng.uniform(-0.05, 0.05, (batch_size, n_tac, 3)) + [0.4, 0.1, 0.2]
     cloud[:, m:, 3] = rng.uniform(0, 2, (batch_size, n_tac))
     cloud[:, m:, 5] = 1.0
-    target = np.exp(-np.sum((cloud[:, None, :m, :3] - cloud[:, None, :1, :3]) ** 2, -1) / (2 * 0.025**2))
+    target = gaussian_target(cloud[:, None, :m, :3], cloud[:, None, :1, :3], LabelConfig().sigma)
     return {
         "obs": {"point_cloud": torch.as_tensor(cloud),
                 "dp3_point_cloud": torch.as_tensor(rng.uniform(-0.3, 0.3, (batch_size, 1500, 3)).astype(np.float32)),

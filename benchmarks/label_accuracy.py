@@ -15,14 +15,12 @@ import numpy as np
 
 
 def run(roots) -> dict:
-    from assets.labels import observation_config
-    from assets.resources import TacitSettings
     from tacit_pipeline.episodes.format import list_episodes, read_episode
-    from tacit_pipeline.labels.observation import episode_labels
+    from tacit_pipeline.labels.observation import ObservationConfig, episode_labels
     from tacit_pipeline.sim.config import SimConfig
     from tacit_pipeline.sim.tasks import surface_distance
 
-    cfg = observation_config(TacitSettings())
+    cfg = ObservationConfig()  # the label chain as the assets run it: each episode's workspace crop
     task_cfg = SimConfig().task
     out = {}
     for root in roots:

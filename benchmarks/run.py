@@ -26,14 +26,13 @@ def main(argv: list[str] | None = None) -> int:
             results[f"sim_{task}"] = r
             episodes.append(Path(r["path"]))
     if "labels" in which:
-        from assets.labels import observation_config
-        from assets.resources import TacitSettings
+        from tacit_pipeline.labels.observation import ObservationConfig
 
         from . import bench_labels
 
-        # the label chain as the assets run it (cropped workspace); the open3d recipe is timed
+        # the label chain as the assets run it (each episode's workspace crop); the open3d recipe is timed
         # on the first 100 frames of each episode and scaled to all frames (printed as such)
-        results["labels"] = bench_labels.run(episodes, config=observation_config(TacitSettings()), open3d_max_frames=100)
+        results["labels"] = bench_labels.run(episodes, config=ObservationConfig(), open3d_max_frames=100)
     if "policies" in which:
         from . import bench_policies
 

@@ -3,7 +3,9 @@
 ``evaluate_checkpoint`` runs the paper's trial design (five placements x two trials x three
 sessions) with ``tacit_pipeline.evaluation.rollout``; sessions run in parallel worker processes (one
 core each), each loading the checkpoint itself. The policy sees exactly what a recorded
-demonstration gives the training set: ``observation_from_frame`` of each simulator frame.
+demonstration gives the training set: ``observation_from_frame`` of each simulator frame,
+with the observation config stored in the checkpoint (a different one is refused), and the
+rollout executes the checkpoint's ``n_action_steps`` per policy call.
 """
 from __future__ import annotations
 
@@ -27,7 +29,9 @@ class ClosedLoopConfig:
     attention_at_s: float = 4.0  # time of the attention-before-touch example frame
     rollout: object = None  # tacit_pipeline.evaluation.rollout.RolloutConfig (None: the paper's)
     sim: object = None  # tacit_pipeline.sim.config.SimConfig (None: defaults)
-    observation: object = None  # tacit_pipeline.labels.observation.ObservationConfig (None: defaults)
+    # tacit_pipeline.labels.observation.ObservationConfig; None: the checkpoint's. One that differs from the
+    # checkpoint's is refused.
+    observation: object = None
     extra_meta: dict = field(default_factory=dict)
 
 
@@ -57,6 +61,44 @@ def _configs(task: str, cfg: ClosedLoopConfig):
     elif cfg.split != "primary":
         raise ValueError(f"closed loop {task}: field 'split': expected 'primary' or 'heldout', got {cfg.split!r}")
     return rc, cfg.observation or ObservationConfig()
+
+
+def checkpoint_protocol(checkpoint: str, task: str, cfg: ClosedLoopConfig) -> ClosedLoopConfig:
+    """``cfg`` with the checkpoint's observation config and its ``n_action_steps`` (and the
+    observation's activation depth) in the rollout config. ValueError, one line, when
+    ``cfg.observation`` or ``cfg.rollout.n_action_steps`` differs from the checkpoint's.
+    A checkpoint written before configs were stored keeps ``cfg.observation`` (or defaults)."""
+    import torch
+
+    from tacit_pipeline.labels.observation import (ObservationConfig, config_from_record, observation_record,
+                                                   record_difference, with_calibration_workspace)
+    from tacit_pipeline.sim.config import SimConfig
+
+    name = os.path.basename(str(checkpoint))
+    try:
+        ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001
+        raise ValueError(f"checkpoint {name}: expected a torch checkpoint ({type(exc).__name__})") from None
+    rc, _ = _configs(task, cfg)
+    task_cfg = (cfg.sim or SimConfig()).task
+    workspace = {"workspace_min": task_cfg.workspace_min, "workspace_max": task_cfg.workspace_max}
+    stored = ck.get("observation") if isinstance(ck, dict) else None
+    if stored is not None:
+        oc = config_from_record(stored)
+        if cfg.observation is not None:
+            given = observation_record(with_calibration_workspace(cfg.observation, workspace))
+            diff = record_difference(stored["config"], given["config"])
+            if diff is not None:
+                raise ValueError(f"checkpoint {name}: observation config differs from the one the policy was trained "
+                                 f"with ({diff}); evaluate with the stored one (ClosedLoopConfig.observation=None)")
+    else:
+        oc = with_calibration_workspace(cfg.observation or ObservationConfig(), workspace)
+    steps = int(ck["policy_config"]["n_action_steps"])
+    if rc.n_action_steps is not None and int(rc.n_action_steps) != steps:
+        raise ValueError(f"checkpoint {name}: field 'n_action_steps': the checkpoint executes {steps} actions per "
+                         f"call, got {rc.n_action_steps}")
+    rc = dataclasses.replace(rc, n_action_steps=steps, active_depth=oc.contact.active_depth)
+    return dataclasses.replace(cfg, observation=oc, rollout=rc)
 
 
 def _run_session(args) -> tuple[pd.DataFrame, dict | None]:
@@ -94,7 +136,9 @@ def evaluate_checkpoint(checkpoint: str, task: str, meta: dict, config: ClosedLo
                         progress=None) -> tuple[pd.DataFrame, dict | None]:
     """Trial logs of every session of the design (one row per step) and, for attention
     policies, one attention-before-touch example frame. ``progress(done, total)`` is called
-    per finished session."""
+    per finished session. The observation config and ``n_action_steps`` are the checkpoint's
+    (``checkpoint_protocol``)."""
+    config = checkpoint_protocol(checkpoint, task, config)
     rc, _ = _configs(task, config)
     meta = dict(meta, split=config.split, **config.extra_meta)
     jobs = [(str(checkpoint), task, meta, config, s) for s in range(len(rc.session_seeds))]

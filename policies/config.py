@@ -193,10 +193,3 @@ def policy_config_from_dict(d: dict) -> PolicyConfig:
     for k in ("pointnet_hidden", "attn_hidden", "down_dims"):
         d[k] = tuple(d[k])
     return PolicyConfig(**d).validate()
-
-
-def train_config_from_dict(d: dict) -> TrainConfig:
-    d = dict(d)
-    d["policy"] = policy_config_from_dict(d["policy"]) if "policy" in d else PolicyConfig()
-    d["betas"] = tuple(d["betas"])
-    return TrainConfig(**d)

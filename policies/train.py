@@ -176,6 +176,7 @@ def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg,
             "optimizer": opt.state_dict(), "normalizer": policy.get_normalizer(), "rng": _rng_states(),
             "step": step, "loss_history": history, "accumulator": acc,
             "parameter_counts": policy.parameter_counts(), "arms": pcfg.arms,
+            "observation": data.attrs.get("observation"),  # how the training clouds were built (closed loop checks it)
         })
 
     policy.train()
@@ -247,6 +248,6 @@ def plot_loss_curve(history: list[dict], title: str = "training loss") -> bytes:
     ax.set_title(title)
     ax.legend()
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()
+    from tacit_pipeline.common.figures import figure_png
+
+    return figure_png(fig)

@@ -152,15 +152,15 @@ def test_onset_centroid_percentile_selection_over_first_eight_valid_frames():
     event = ContactEvent(1, 11)
     # counts of those frames: 10 20 40 50 60 70 80 100 -> 80th pct (linear) = 76 -> keep 80 (t=8), 100 (t=9)
     assert np.percentile([10, 20, 40, 50, 60, 70, 80, 100], 80) == pytest.approx(76.0)
-    m = onset_centroid(counts, centroids, valid, event)
+    m = onset_centroid(counts, centroids, valid, event, 8, 80.0)
     np.testing.assert_allclose(m, [(8 * 80 + 9 * 100) / 180.0, 0, 0])
 
 
 def test_onset_centroid_all_equal_keeps_all_and_nan_without_contact():
     counts = np.array([5, 5, 5, 5])
     centroids = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]])
-    np.testing.assert_allclose(onset_centroid(counts, centroids, np.ones(4, bool), ContactEvent(0, 4)), [1.5, 0, 0])
-    assert np.all(np.isnan(onset_centroid(np.zeros(4), centroids, np.ones(4, bool), ContactEvent(0, 4))))
+    np.testing.assert_allclose(onset_centroid(counts, centroids, np.ones(4, bool), ContactEvent(0, 4), 8, 80.0), [1.5, 0, 0])
+    assert np.all(np.isnan(onset_centroid(np.zeros(4), centroids, np.ones(4, bool), ContactEvent(0, 4), 8, 80.0)))
 
 
 def test_bad_shapes_raise():

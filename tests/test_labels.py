@@ -36,7 +36,7 @@ def test_earliest_onset_in_horizon_is_selected():
     assert (index[80], lead[80]) == (2, 120)  # exactly L ahead is in the horizon
     assert (index[79], lead[79]) == (-1, 0)  # L + 1 ahead is not
     assert (index[205], lead[205]) == (-1, 0)
-    i0, l0 = supervising_events(np.array([], dtype=np.int64), 5)
+    i0, l0 = supervising_events(np.array([], dtype=np.int64), 5, 120)
     np.testing.assert_array_equal(i0, -1)
     np.testing.assert_array_equal(l0, 0)
 
@@ -46,8 +46,8 @@ def test_gaussian_and_support_score():
     pts = np.array([[0.1, 0.0, 0.0], [0.1, 0.025, 0.0], [0.1, 0.0, 0.05]])
     np.testing.assert_allclose(gaussian_target(pts, m, 0.025), [1.0, np.exp(-0.5), np.exp(-2.0)])
     assert support_score(pts[1:], m, 0.025) == pytest.approx(np.exp(-0.5))
-    assert support_score(np.zeros((0, 3)), m) == 0.0
-    assert support_score(pts, np.full(3, np.nan)) == 0.0
+    assert support_score(np.zeros((0, 3)), m, 0.025) == 0.0
+    assert support_score(pts, np.full(3, np.nan), 0.025) == 0.0
 
 
 def test_min_lead_edge_4_vs_5():

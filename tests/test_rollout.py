@@ -67,7 +67,10 @@ def obs_builder(frame, calib):
 
 class FakePolicy:
     """Sends the palm toward the object at 0.2 m per chunk-step target; action[3] encodes
-    (call index, position in chunk); draws diffusion noise from the generator."""
+    (call index, position in chunk); draws diffusion noise from the generator. Like a trained
+    policy it names its own ``n_action_steps``, which the rollout executes."""
+
+    n_action_steps = 10
 
     def __init__(self, target, attention=True):
         self.target, self.attention = np.asarray(target, float), attention
@@ -124,7 +127,7 @@ def test_policy_without_generator_uses_seeded_global_rng_and_restores_it():
 
     torch.manual_seed(123)
     before = torch.get_rng_state().clone()
-    cfg = RolloutConfig(horizon_s=2.0)
+    cfg = RolloutConfig(horizon_s=2.0, n_action_steps=10)
     run_trial(FakeEnv(), policy, obs_builder, 0, seed=5, meta=META, config=cfg)
     first = list(draws)
     assert torch.equal(torch.get_rng_state(), before)  # caller's RNG untouched
@@ -216,7 +219,7 @@ def test_module_policy_gets_generator_only_when_forward_names_it():
         def forward(self, obs):
             return {"action": torch.zeros(1, 20, D)}
 
-    cfg = RolloutConfig(horizon_s=0.5)
+    cfg = RolloutConfig(horizon_s=0.5, n_action_steps=10)
     m = WithGen()
     run_trial(FakeEnv(), m, obs_builder, 0, 1, META, cfg)
     assert isinstance(m.got, torch.Generator)

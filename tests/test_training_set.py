@@ -9,7 +9,7 @@ import zarr
 
 from tacit_pipeline.episodes import format as fmt
 from tacit_pipeline.labels.observation import ObservationConfig, episode_labels, observation_from_frame
-from tacit_pipeline.labels.training_set import read_labels_store, read_training_set, write_labels_store, write_training_set
+from tacit_pipeline.labels.training_set import DATA_KEYS, read_labels_store, write_labels_store, write_training_set
 from tests.label_factories import make_episode, schedule
 
 
@@ -20,6 +20,12 @@ def two_episodes():
         make_episode(schedule(60, 3, [(10, 20, 1, 30), (45, 60, 0, 40)]), episode_id="ep-b"),
     ]
     return eps, [episode_labels(ep) for ep in eps]
+
+
+def read_training_set(path) -> dict:
+    g = zarr.open_group(str(path), mode="r")
+    return {"data": {k: g["data"][k][...] for k in DATA_KEYS}, "meta": {"episode_ends": g["meta/episode_ends"][...]},
+            "attrs": dict(g.attrs)}
 
 
 def _tree_bytes(root: Path) -> dict[str, bytes]:

@@ -1,9 +1,35 @@
-"""Figures shared by the label chain and the evaluation: camera projection and the
-attention-on-RGB overlay (paper Fig. 5), drawn with matplotlib (headless: Agg)."""
+"""Figures shared by the stages: PNG encoding of a figure (the one helper every stage uses),
+camera projection, the RGB-D frame preview and the attention-on-RGB overlay (paper Fig. 5),
+drawn with matplotlib (headless: Agg)."""
 from __future__ import annotations
+
+import io
 
 import matplotlib.pyplot as plt  # headless: matplotlib picks Agg; notebooks keep their backend
 import numpy as np
+
+
+def figure_png(fig, dpi: float | None = None, tight: bool = False) -> bytes:
+    """PNG bytes of a matplotlib figure (``dpi`` None: the figure's own; ``tight``: crop to
+    the drawn area), then the figure is closed (pyplot figures would otherwise accumulate)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=fig.dpi if dpi is None else dpi, bbox_inches="tight" if tight else None)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def rgb_depth_figure(rgb: np.ndarray, depth_m: np.ndarray, title: str):
+    """One camera frame side by side: RGB and metric depth (0 = no return, shown blank)."""
+    fig, ax = plt.subplots(1, 2, figsize=(9, 2.8))
+    ax[0].imshow(rgb)
+    ax[0].set_title(f"{title}: RGB")
+    d = np.where(depth_m > 0, depth_m, np.nan)
+    im = ax[1].imshow(d, cmap="viridis")
+    ax[1].set_title("depth (m), 0 = no return")
+    fig.colorbar(im, ax=ax[1], fraction=0.046)
+    for a in ax:
+        a.axis("off")
+    return fig
 
 
 def project_points(points, intrinsics, extrinsic) -> tuple[np.ndarray, np.ndarray]:

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from tacit_pipeline.common.protocol import PROTOCOL
+
 AXES = ("x", "y", "z")
 TIP_COUNT = 3
 
@@ -33,9 +35,8 @@ class EvalConfig:
 
     reach_radius: float = 0.150  # m, 3-D grasp-approach region (paper)
     reach_window: float = 12.0  # s, reach / fingertip-distance window (paper)
-    horizon: float = 30.0  # s, policy-execution horizon (paper)
+    horizon: float = PROTOCOL.horizon_s  # s, horizon of trial logs that do not record their own ``horizon_s``
     attention_window: float = 9.0  # s, attention-localisation window (paper)
-    active_depth: float = 0.0085  # m, a taxel is active below this gel depth (paper)
     success_hold: int = 10  # consecutive steps the endpoint criterion must hold (paper, sim)
     moved_threshold: float = 0.020  # m, object counted as moved (ours; Table VI "peg moved")
     n_resamples: int = 10000  # cluster-bootstrap resamples (ours)
@@ -152,7 +153,7 @@ def first_activation_index(tactile_active) -> int | None:
 def attention_frames(time, tactile_active, config: EvalConfig = EvalConfig()) -> np.ndarray:
     """Boolean mask (T,) of the frames kept for attention localisation (paper §IV-D): frames
     of the first ``attention_window`` seconds (``t <= window``) and strictly before the first
-    tactile activation (any taxel depth below 8.5 mm)."""
+    tactile activation (any taxel depth below the activation depth)."""
     t = _as_time(time)
     a = np.asarray(tactile_active, dtype=bool)
     if a.shape != t.shape:
@@ -307,7 +308,8 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
     approach), ``off_x, off_y`` (palm minus object at closest approach), ``obj0_x, obj0_y``
     (object at the first frame), ``o_x, o_y`` (per-placement median of ``obj0`` over the trials
     of the same task/split/policy/seed/placement), ``first_activation_time`` (s, NaN if none),
-    ``duration`` (s) and ``n_steps``. Frames after ``config.horizon`` seconds are ignored;
+    ``duration`` (s) and ``n_steps``. Frames after the trial's horizon (its ``horizon_s``
+    column, written by the rollout; ``config.horizon`` for logs without one) are ignored;
     ``success`` is the trial-level flag of the log.
     """
     _check_columns(df, REQUIRED)
@@ -331,7 +333,8 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
 def _summarise_one(g: pd.DataFrame, row: dict, config: EvalConfig) -> dict:
     """Metrics of one trial's rows (sorted by step); see ``summarise_trials``."""
     t_all = g["time"].to_numpy(dtype=np.float64)
-    g = g[t_all - t_all[0] <= config.horizon + 1e-9]  # the rollout is the 30 s horizon
+    horizon = float(g["horizon_s"].iloc[0]) if "horizon_s" in g else config.horizon
+    g = g[t_all - t_all[0] <= horizon + 1e-9]  # the rollout's own horizon
     t = g["time"].to_numpy(dtype=np.float64)
     palm, obj = _xyz(g, "palm"), _xyz(g, "obj")
     tips = np.stack([_xyz(g, f"tip{i}") for i in range(TIP_COUNT)], axis=1)

@@ -37,7 +37,7 @@ import pandas as pd
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.evaluation.metrics import EvalConfig
-from tacit_pipeline.common.figures import plot_attention_overlay, project_points  # noqa: F401  (re-exported)
+from tacit_pipeline.common.figures import figure_png, plot_attention_overlay, project_points  # noqa: F401  (re-exported)
 
 MISSING = "—"
 POLICY_LABELS = {
@@ -403,10 +403,7 @@ def plot_coverage(coverage):
 
 
 def _save_fig(fig, path: Path, dpi: int) -> Path:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_bytes(path, figure_png(fig, dpi=dpi))
 
 
 def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | os.PathLike = "reports",

@@ -12,7 +12,7 @@ Everything is injected: ``env`` follows ``sim.env.SimEnv`` (``calibration()``,
 ``attention_centroid / attention_peak (1, arms, 3)``.
 
 Control loop (paper §III-B/§IV-C): one observation conditions 20 predicted steps; the
-first ``n_action_steps`` (10) are executed, then the policy is called again on the newest
+first ``n_action_steps`` (the checkpoint's) are executed, then the policy is called again on the newest
 frame. Diffusion noise is redrawn at every call: each trial owns a seeded
 ``torch.Generator`` that advances from call to call (passed as ``generator=`` when the
 policy names a ``generator`` parameter; otherwise the global torch RNG is seeded for the trial inside
@@ -26,13 +26,14 @@ point, which already contain the arrival.
 
 Logged per frame, nothing from the policy's future: the trial keys, ``step``, ``time``,
 palm origin, object position, the three sensed fingertip centres, ``tactile_now`` (any
-valid taxel depth below 8.5 mm in this frame), ``tactile_active`` (activation seen in this
+valid taxel depth below the activation depth in this frame), ``tactile_active`` (activation seen in this
 frame or before, as INTERFACES.md defines it), ``replan`` (the policy was called on this
 frame), attention centroid/peak of arm 0 on replanning frames (NaN elsewhere and for
-policies without attention), and the trial-level ``success``.
+policies without attention), the trial-level ``success`` and the trial's ``horizon_s``.
 """
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import os
 from dataclasses import dataclass
@@ -43,6 +44,8 @@ import numpy as np
 import pandas as pd
 import torch
 
+from tacit_pipeline.common.protocol import PROTOCOL
+
 AXES = ("x", "y", "z")
 
 
@@ -50,13 +53,15 @@ AXES = ("x", "y", "z")
 class RolloutConfig:
     """Closed-loop protocol (paper §IV-C, §IV-D; "ours" where the paper leaves it open)."""
 
-    horizon_s: float = 30.0  # policy-execution horizon (paper)
+    horizon_s: float = PROTOCOL.horizon_s  # policy-execution horizon (paper)
     fps: float = 20.0  # control rate (paper: hardware 20 Hz)
-    n_action_steps: int = 10  # executed actions per policy call before replanning (paper)
+    # executed actions per policy call before replanning; None: the policy's own (its ``n_action_steps``
+    # attribute; closed-loop evaluation passes the checkpoint's)
+    n_action_steps: int | None = None
     placements: tuple[int, ...] = (0, 1, 2, 3, 4)  # evaluated placement regions (paper: five)
     trials_per_placement: int = 2  # per session (paper)
     session_seeds: tuple[int, ...] = (0, 1, 42)  # one per session (paper's evaluation seeds)
-    active_depth: float = 0.0085  # m, taxel activation depth (paper)
+    active_depth: float = PROTOCOL.active_depth  # m, taxel activation depth (closed loop: the checkpoint's)
     sensed_tips: tuple[int, ...] = (0, 1, 2)  # fingertip_poses rows of thumb, index, middle
     stop_on_success: bool = True  # end the trial once success is decided (ours)
 
@@ -99,9 +104,21 @@ def _accepts_generator(policy) -> bool:
         return False
 
 
+def _with_policy_steps(config: RolloutConfig, policy) -> RolloutConfig:
+    """``config`` with ``n_action_steps`` set: its own, else the policy's (an ``n_action_steps``
+    attribute of the callable or of the object a bound method belongs to)."""
+    if config.n_action_steps is not None:
+        return config
+    for owner in (policy, getattr(policy, "__self__", None)):
+        steps = getattr(owner, "n_action_steps", None)
+        if steps is not None:
+            return dataclasses.replace(config, n_action_steps=int(steps))
+    raise ValueError("field 'n_action_steps': expected a number (RolloutConfig) or a policy that names its own, got neither")
+
+
 def tactile_now(frame: dict, config: RolloutConfig = RolloutConfig()) -> bool:
     """Tactile activation in this frame (paper §IV-D): any taxel depth below the
-    activation depth (8.5 mm) on a valid sensor stream."""
+    activation depth (``config.active_depth``) on a valid sensor stream."""
     depth = np.asarray(frame["tactile/depth"], dtype=np.float64)
     valid = np.asarray(frame.get("tactile/valid", np.ones(depth.shape[0], bool)), dtype=bool)
     return bool(np.any(depth[valid] < config.active_depth))
@@ -148,6 +165,7 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
     fps = float(getattr(env, "fps", config.fps))
     if abs(fps - config.fps) > 1e-9:
         raise ValueError(f"trial placement {placement}: field 'fps': expected env fps {config.fps}, got {fps}")
+    config = _with_policy_steps(config, policy)
     if config.n_action_steps < 1:
         raise ValueError(f"field 'n_action_steps': expected >= 1, got {config.n_action_steps}")
     calib = env.calibration()
@@ -198,6 +216,7 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
     df["placement"] = placement
     df["reset_seed"] = int(seed)
     df["success"] = success
+    df["horizon_s"] = float(config.horizon_s)  # the trial's own horizon: the summary trims the log there
     lead = [c for c in ("task", "split", "policy", "seed", "trial", "placement", "session") if c in df]
     return df[lead + [c for c in df.columns if c not in lead]]
 
@@ -210,8 +229,7 @@ class AttentionRecorder:
     camera_points (n_camera, 3), weights (n_camera,), object_position, centroid, peak, time``.
     Camera points are the first ``n_camera`` rows of ``obs["point_cloud"]`` (INTERFACES.md)."""
 
-    def __init__(self, env, n_camera: int = 600, at_time: float = 4.0,
-                 config: RolloutConfig = RolloutConfig()):
+    def __init__(self, env, n_camera: int, at_time: float, config: RolloutConfig = RolloutConfig()):
         self.env, self.n_camera, self.at_time, self.config = env, n_camera, at_time, config
         self.example: dict | None = None
         self._touched = False

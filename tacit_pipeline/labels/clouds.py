@@ -24,6 +24,7 @@ before voxelisation.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -31,12 +32,19 @@ import fpsample
 import numpy as np
 
 
+# Crop of an episode that names no workspace box: the whole room around the robot base (keeps everything).
+ROOM_MIN = (-1.0, -1.0, -0.1)
+ROOM_MAX = (1.5, 1.0, 1.5)
+
+
 @dataclass(frozen=True)
 class CloudConfig:
     """Camera-cloud parameters (SPEC §2-4)."""
 
-    crop_min: tuple[float, float, float] = (-1.0, -1.0, -0.1)  # workspace box, world (m)
-    crop_max: tuple[float, float, float] = (1.5, 1.0, 1.5)
+    # workspace box, world (m); None: the episode's own (attributes workspace_min / workspace_max, which the
+    # simulator's task writes), else ROOM_MIN / ROOM_MAX. Resolved by ``with_workspace`` before any cloud is built.
+    crop_min: tuple[float, float, float] | None = None
+    crop_max: tuple[float, float, float] | None = None
     voxel_size: float = 0.005  # label cloud Q_t voxel edge (m)
     n_camera: int = 600  # A2 / TACIT camera points
     n_dp3: int = 1500  # A1 DP3 points (handover: 2400)
@@ -46,6 +54,20 @@ class CloudConfig:
     outlier_neighbors: int = 20
     outlier_std_ratio: float = 2.0
     batch_pixels: int = 1 << 18  # depth pixels unprojected and voxelised together (speed / memory only)
+
+
+def with_workspace(config: CloudConfig, workspace_min=None, workspace_max=None) -> CloudConfig:
+    """``config`` with a concrete crop box: its own where set, else the episode's workspace
+    box (both corners or neither), else the room box."""
+    if (workspace_min is None) != (workspace_max is None):
+        raise ValueError("attributes 'workspace_min'/'workspace_max': expected both corners of the workspace box or neither")
+    lo, hi = (ROOM_MIN, ROOM_MAX) if workspace_min is None else (workspace_min, workspace_max)
+    lo = config.crop_min if config.crop_min is not None else lo
+    hi = config.crop_max if config.crop_max is not None else hi
+    box = np.asarray([lo, hi], dtype=np.float64)
+    if box.shape != (2, 3) or not np.all(np.isfinite(box)) or np.any(box[0] > box[1]):
+        raise ValueError(f"field 'crop_min'/'crop_max': expected a finite box with min <= max, got {lo}..{hi}")
+    return dataclasses.replace(config, crop_min=tuple(map(float, lo)), crop_max=tuple(map(float, hi)))
 
 
 def _where(episode_id: str | None, frame: int | None) -> str:
@@ -371,6 +393,7 @@ def episode_clouds(
         raise ValueError(f"field 'camera/extrinsic': expected a finite (4, 4) matrix, got shape {E.shape}")
     T = depth.shape[0]
     names = list(range(T)) if frames is None else list(frames)
+    config = with_workspace(config)
     if config.outlier_removal:  # open3d per frame
         worlds = [cropped_world_points(depth[t], depth_scale, K, E, config.crop_min, config.crop_max) for t in range(T)]
         worlds = [_outlier_filter(w, config) if w.shape[0] > config.outlier_neighbors else w for w in worlds]

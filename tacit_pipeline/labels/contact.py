@@ -15,12 +15,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from tacit_pipeline.common.protocol import PROTOCOL
+
 
 @dataclass(frozen=True)
 class ContactConfig:
     """Active-cell definition (SPEC §3: 8.5 mm; the simulated gel rests at 9.0 mm)."""
 
-    active_depth: float = 0.0085  # m; a taxel is active when its gel depth is strictly below this
+    active_depth: float = PROTOCOL.active_depth  # m; a taxel is active when its gel depth is strictly below this
     onset_frames: int = 8  # first valid frames of an event used for m(e)
     onset_percentile: float = 80.0  # of those, keep frames with count >= this percentile
 
@@ -100,7 +102,7 @@ def contact_area(
     return counts, selected, centroids
 
 
-def filter_area(a: np.ndarray, window: int = 5) -> np.ndarray:
+def filter_area(a: np.ndarray, window: int) -> np.ndarray:
     """ã_t: median filter of a_t (paper §III-A), window ``window``, edges by nearest value."""
     return ndimage.median_filter(np.asarray(a, dtype=np.float64), size=window, mode="nearest")
 
@@ -159,8 +161,8 @@ def onset_centroid(
     centroids: np.ndarray,
     valid: np.ndarray,
     event: ContactEvent,
-    n_first: int = 8,
-    percentile: float = 80.0,
+    n_first: int,
+    percentile: float,
 ) -> np.ndarray:
     """Onset centroid m(e) (3,) (paper §III-A): of the first ``n_first`` valid frames of the
     event, keep those whose active count is >= the ``percentile``-th percentile (linear) of

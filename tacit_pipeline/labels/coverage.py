@@ -12,10 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from tacit_pipeline.labels.targets import LabelConfig
+
 
 @dataclass(frozen=True)
 class CoverageConfig:
-    eta: float = 0.1  # peak threshold of the "aligned peak below η" count (SPEC §3)
+    eta: float = LabelConfig.eta  # peak threshold of the "aligned peak below η" count (SPEC §3)
 
 
 COLUMNS = (

@@ -10,12 +10,13 @@ whole training set (the paper's count is per data set).
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from tacit_pipeline.episodes import format as fmt
-from tacit_pipeline.labels.clouds import CloudConfig, episode_clouds, frame_clouds
+from tacit_pipeline.labels.clouds import CloudConfig, episode_clouds, frame_clouds, with_workspace
 from tacit_pipeline.labels.contact import (
     ContactConfig,
     ContactEvent,
@@ -28,7 +29,7 @@ from tacit_pipeline.labels.contact import (
     onset_centroid,
 )
 from tacit_pipeline.labels.targets import LabelConfig, budget_subsample, contact_targets, supervising_events, tacit_targets
-from tacit_pipeline.labels.taxels import six_channel_cloud, tactile_world_points
+from tacit_pipeline.labels.taxels import CHANNELS, six_channel_cloud, tactile_world_points
 
 CALIBRATION_KEYS = ("intrinsics", "extrinsic", "depth_scale", "taxel_positions", "sensor_to_fingertip")
 
@@ -41,6 +42,56 @@ class ObservationConfig:
     contact: ContactConfig = field(default_factory=ContactConfig)
     events: EventConfig = field(default_factory=EventConfig)
     labels: LabelConfig = field(default_factory=LabelConfig)
+
+
+def with_calibration_workspace(config: ObservationConfig, calib: dict, episode_id: str | None = None) -> ObservationConfig:
+    """``config`` with a concrete crop box: its own, else the calibration's workspace box
+    (``workspace_min``/``workspace_max``, from the episode attributes or the simulator), else
+    the room box (``clouds.with_workspace``)."""
+    try:
+        cloud = with_workspace(config.cloud, calib.get("workspace_min"), calib.get("workspace_max"))
+    except ValueError as exc:
+        raise ValueError(f"episode {episode_id}: {exc}" if episode_id is not None else str(exc)) from None
+    return dataclasses.replace(config, cloud=cloud)
+
+
+def observation_record(config: ObservationConfig, calib: dict | None = None) -> dict:
+    """The observation config as JSON-ready data, stored with the label store, the training
+    set and each checkpoint: every stage's parameters (crop box, voxel size, point counts,
+    activation depth, θ_on, every label parameter), the channel order of the point cloud
+    (camera points first, then tactile) and, given a calibration, its sensed-fingertip index."""
+    record = {"config": json.loads(json.dumps(dataclasses.asdict(config))), "channels": list(CHANNELS),
+              "camera_first": True}
+    if calib is not None:
+        record["fingertip_index"] = [int(i) for i in check_calibration(calib)["fingertip_index"]]
+    return record
+
+
+def config_from_record(record: dict) -> ObservationConfig:
+    """The ``ObservationConfig`` of an ``observation_record``."""
+    c = record["config"]
+
+    def build(cls, d):
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+    return ObservationConfig(cloud=build(CloudConfig, c["cloud"]), contact=build(ContactConfig, c["contact"]),
+                             events=build(EventConfig, c["events"]), labels=build(LabelConfig, c["labels"]))
+
+
+def record_difference(stored: dict, given: dict, prefix: str = "") -> str | None:
+    """The first field where two observation records differ, as ``"field: stored X, given Y"``
+    (None when they agree; a field only one of them names is ignored)."""
+    for key in stored:
+        if key not in given:
+            continue
+        a, b = stored[key], given[key]
+        if isinstance(a, dict) and isinstance(b, dict):
+            diff = record_difference(a, b, f"{prefix}{key}.")
+            if diff is not None:
+                return diff
+        elif json.dumps(a) != json.dumps(b):
+            return f"{prefix}{key}: stored {a}, given {b}"
+    return None
 
 
 @dataclass
@@ -102,6 +153,8 @@ def episode_calibration(ep: fmt.Episode) -> dict:
         "taxel_positions": ep.taxel_positions,
         "sensor_to_fingertip": ep.sensor_to_fingertip,
         "fingertip_index": ep.sensed_fingertip_index(),
+        "workspace_min": ep.attrs.get("workspace_min"),
+        "workspace_max": ep.attrs.get("workspace_max"),
     }
 
 
@@ -136,6 +189,7 @@ def observation_from_frame(frame: dict, calib: dict, config: ObservationConfig =
     6) float32 camera first then tactile, ``dp3_point_cloud`` (n_dp3, 3) float32 and
     ``agent_pos`` (23 * arms,) float32. ``frame`` is keyed by the format's array paths."""
     cal = check_calibration(calib)
+    config = with_calibration_workspace(config, calib)
     for key in ("camera/depth", "tactile/force", "robot/fingertip_poses", "robot/state"):
         if key not in frame:
             raise ValueError(f"frame '{key}': missing")
@@ -155,6 +209,7 @@ def episode_labels(ep: fmt.Episode, config: ObservationConfig = ObservationConfi
     """The whole TACIT label chain of one episode (paper §III-A), per hand, plus the policy
     inputs of every frame built with the functions ``observation_from_frame`` uses."""
     cal = check_calibration(episode_calibration(ep), ep.episode_id)
+    config = with_calibration_workspace(config, episode_calibration(ep), ep.episode_id)
     T = ep.n_frames
     if ep.depth.ndim != 3 or ep.depth.shape[0] != T:
         raise ValueError(f"episode {ep.episode_id}: field 'camera/depth': expected ({T}, H, W), got shape {ep.depth.shape}")
@@ -241,5 +296,6 @@ def balance_contact_budget(labels: list[EpisodeLabels], config: ObservationConfi
 
 __all__ = [
     "ObservationConfig", "EpisodeLabels", "episode_labels", "observation_from_frame", "episode_calibration",
-    "check_calibration", "balance_contact_budget",
+    "check_calibration", "balance_contact_budget", "with_calibration_workspace", "observation_record",
+    "config_from_record", "record_difference",
 ]

@@ -31,7 +31,7 @@ class LabelConfig:
     seed: int = 0  # subsampling seed of TACIT-contact
 
 
-def supervising_events(onsets: np.ndarray, n_frames: int, horizon: int = 120) -> tuple[np.ndarray, np.ndarray]:
+def supervising_events(onsets: np.ndarray, n_frames: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """e(t) and Δ(t) (paper §III-A, Eq. 2): index (T,) into ``onsets`` of the event with the
     earliest onset s such that 1 <= s - t <= horizon, and lead s - t; index -1 and lead 0
     where no event is in the horizon."""
@@ -52,13 +52,13 @@ def supervising_events(onsets: np.ndarray, n_frames: int, horizon: int = 120) ->
     return index, lead
 
 
-def gaussian_target(points: np.ndarray, centre: np.ndarray, sigma: float = 0.025) -> np.ndarray:
+def gaussian_target(points: np.ndarray, centre: np.ndarray, sigma: float) -> np.ndarray:
     """h_i = exp(-||x_i - m||^2 / 2σ^2) at points (..., 3) (paper §III-A, Eq. 4)."""
     d2 = np.sum((np.asarray(points, dtype=np.float64) - np.asarray(centre, dtype=np.float64)) ** 2, axis=-1)
     return np.exp(-d2 / (2.0 * sigma * sigma))
 
 
-def support_score(label_cloud: np.ndarray, centre: np.ndarray, sigma: float = 0.025) -> float:
+def support_score(label_cloud: np.ndarray, centre: np.ndarray, sigma: float) -> float:
     """κ_t = max over q in Q_t of the Gaussian at m(e(t)) (paper §III-A, Eq. 3); 0 for an
     empty cloud or an undefined (NaN) centre."""
     label_cloud = np.asarray(label_cloud, dtype=np.float64)
@@ -68,7 +68,7 @@ def support_score(label_cloud: np.ndarray, centre: np.ndarray, sigma: float = 0.
     return float(np.exp(-d2 / (2.0 * sigma * sigma)))
 
 
-def supervised_mask(lead: np.ndarray, kappa: np.ndarray, min_lead: int = 5, eta: float = 0.1) -> np.ndarray:
+def supervised_mask(lead: np.ndarray, kappa: np.ndarray, min_lead: int, eta: float) -> np.ndarray:
     """v_t = [Δ(t) >= δ][κ_t >= η] (paper §III-A, Eq. 3); lead 0 means no event in the
     horizon and is never supervised, whatever δ."""
     lead = np.asarray(lead)

@@ -2,8 +2,11 @@
 
 Training set (docs/INTERFACES.md), one zarr v3 group:
 ``data/<key>`` concatenated over time, ``meta/episode_ends`` (E,) int64, root attributes
-``n_camera``, ``arms``, ``task``, ``fps``, ``episode_ids`` plus the caller's ``meta``.
-Label store: one subgroup per episode holding every array of ``EpisodeLabels``.
+``n_camera``, ``arms``, ``task``, ``fps``, ``episode_ids``, ``observation`` (the
+``observation.observation_record`` the labels were built with) plus the caller's ``meta``.
+Label store: one subgroup per episode holding every array of ``EpisodeLabels``; root
+attribute ``observation`` as in the training set. ``read_observation_record`` reads it from
+either store (the policy side reads the training set with ``policies.dataset``).
 
 Both are written atomically (``format.atomic_dir_write``), chunked along time, and are
 byte-for-byte identical for identical inputs.
@@ -75,12 +78,14 @@ def write_training_set(
     episodes: list[fmt.Episode] | None = None,
     meta: dict[str, Any] | None = None,
     chunk_frames: int = CHUNK_FRAMES,
+    observation: dict | None = None,
 ) -> Path:
     """Write the replay-buffer training set (docs/INTERFACES.md) atomically; returns the path.
 
     ``episodes`` (same order as ``labels``) supply state and action when given (otherwise the
     copies in ``labels``). Apply ``observation.balance_contact_budget`` first for the
-    TACIT-contact budget. ``meta`` adds JSON root attributes.
+    TACIT-contact budget. ``meta`` adds JSON root attributes; ``observation`` is the
+    ``observation_record`` of the labels (stored as attribute ``observation``).
     """
     if not labels:
         raise ValueError("training set: expected at least one episode's labels, got none")
@@ -100,6 +105,8 @@ def write_training_set(
         "fps": float(first.fps),
         "episode_ids": [lb.episode_id for lb in labels],
     }
+    if observation is not None:
+        attrs["observation"] = observation
     attrs.update(meta or {})
 
     def _write(tmp: Path) -> None:
@@ -128,20 +135,24 @@ def write_training_set(
     return fmt.atomic_dir_write(Path(path), _write)
 
 
-def read_training_set(path: str | os.PathLike) -> dict[str, Any]:
-    """``{"data": {key: array}, "meta": {"episode_ends": array}, "attrs": dict}``."""
+def read_observation_record(path: str | os.PathLike) -> dict | None:
+    """The ``observation`` attribute (an ``observation_record``) of a label store or a
+    training set; None for stores written before it was recorded."""
     root = zarr.open_group(str(path), mode="r")
-    attrs = dict(root.attrs)
-    if attrs.get("format") != TRAINING_SET_FORMAT:
-        raise ValueError(f"training set {path}: attribute 'format': expected {TRAINING_SET_FORMAT!r}, got {attrs.get('format')!r}")
-    data = {key: root["data"][key][...] for key in DATA_KEYS}
-    return {"data": data, "meta": {"episode_ends": root["meta"]["episode_ends"][...]}, "attrs": attrs}
+    fmt_name = root.attrs.get("format")
+    if fmt_name not in (TRAINING_SET_FORMAT, LABELS_FORMAT):
+        raise ValueError(f"store {path}: attribute 'format': expected {TRAINING_SET_FORMAT!r} or {LABELS_FORMAT!r}, "
+                         f"got {fmt_name!r}")
+    record = root.attrs.get("observation")
+    return dict(record) if record is not None else None
 
 
-def write_labels_store(path: str | os.PathLike, labels: list[EpisodeLabels], chunk_frames: int = CHUNK_FRAMES) -> Path:
+def write_labels_store(path: str | os.PathLike, labels: list[EpisodeLabels], chunk_frames: int = CHUNK_FRAMES,
+                       observation: dict | None = None) -> Path:
     """Per-episode label arrays (for notebooks) in one zarr v3 group, atomically; one
     subgroup per episode id with every ``EpisodeLabels`` array, events as ``events_h<k>``
-    (E, 2) int64 [start, stop) and ``onset_centroids_h<k>`` (E, 3)."""
+    (E, 2) int64 [start, stop) and ``onset_centroids_h<k>`` (E, 3); ``observation`` (the
+    ``observation_record`` the labels were built with) as root attribute ``observation``."""
     ids = [lb.episode_id for lb in labels]
     if len(set(ids)) != len(ids):
         raise ValueError("label store: field 'episode_id': expected unique ids, got duplicates")
@@ -149,6 +160,8 @@ def write_labels_store(path: str | os.PathLike, labels: list[EpisodeLabels], chu
     def _write(tmp: Path) -> None:
         root = zarr.open_group(str(tmp), mode="w", zarr_format=3)
         root.attrs.update({"format": LABELS_FORMAT, "episode_ids": ids})
+        if observation is not None:
+            root.attrs["observation"] = observation
         for lb in labels:
             g = root.create_group(lb.episode_id)
             g.attrs.update({"episode_id": lb.episode_id, "task": lb.task, "fps": float(lb.fps), "arms": int(lb.arms),

@@ -275,11 +275,6 @@ class RayCamera:
         rgb = np.where(hit[:, None], rgb * 255.0, np.asarray(c.background_rgb, dtype=np.float64))
         return np.round(rgb).astype(np.uint8)
 
-    def shade(self, gid: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        """Registered colour image (H,W,3) uint8 from full-image hit geom ids and normals."""
-        flat = self._shade_flat(gid.reshape(-1), normals.reshape(-1, 3), self._unit)
-        return flat.reshape(gid.shape + (3,))
-
     def depth_image(self, z: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
         """Quantised z16 depth (H,W) from metres (NaN = no hit): noise and edge dropout if
         enabled, then range gating (outside [min_range, max_range] -> 0)."""

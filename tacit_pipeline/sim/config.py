@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from tacit_pipeline.common.protocol import PROTOCOL
+
 from tacit_pipeline.sim.camera import CameraConfig
 from tacit_pipeline.sim.robot import RobotConfig
 from tacit_pipeline.sim.tactile import TactileConfig
@@ -24,6 +26,10 @@ class TaskConfig:
 
     table_half: tuple[float, float, float] = (0.5, 0.6, 0.02)  # table top at z = 0
     table_center_xy: tuple[float, float] = (0.55, 0.0)
+    # workspace box of the camera clouds (world, m), written to every episode's attributes: the table
+    # workspace, cropped above the table top (z = 0) by more than its depth noise, as DP3 crops the table
+    workspace_min: tuple[float, float, float] = (0.15, -0.45, 0.012)
+    workspace_max: tuple[float, float, float] = (1.0, 0.45, 0.7)
     floor_z: float = -0.75  # room floor under the table (a ball knocked off the table lands there)
     jitter: float = 0.006  # half-width (m) of the uniform placement jitter inside a region
     ball_radius: float = 0.035
@@ -98,7 +104,7 @@ class SimConfig:
 
     timestep: float = 0.002  # physics step (s)
     substeps: int = 25  # physics steps per control step: 0.002 * 25 = 0.05 s -> 20 Hz
-    max_time: float = 30.0  # episode horizon (s), Paper §IV-D
+    max_time: float = PROTOCOL.horizon_s  # episode horizon (s), Paper §IV-D
     settle_time: float = 0.3  # physics time after reset before the first frame (objects come to rest)
     integrator: str = "implicitfast"
     cone: str = "elliptic"

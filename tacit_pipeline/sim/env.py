@@ -69,6 +69,8 @@ class SimEnv:
             "depth_scale": float(self.camera.depth_scale),
             "taxel_positions": self.tactile.taxel_positions.copy(),
             "sensor_to_fingertip": self.tactile.sensor_to_fingertip.copy(),
+            "workspace_min": tuple(self.config.task.workspace_min),  # the task's camera-cloud workspace box
+            "workspace_max": tuple(self.config.task.workspace_max),
         }
 
     # ------------------------------------------------------------------ state

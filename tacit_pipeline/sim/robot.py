@@ -237,11 +237,6 @@ def home_q(cfg: RobotConfig) -> np.ndarray:
     return np.concatenate([np.asarray(cfg.home_arm, float), np.tile(np.asarray(cfg.open_hand, float), len(FINGERS))])
 
 
-def hand_pose(per_finger: dict[str, tuple[float, float, float, float]]) -> np.ndarray:
-    """16-D hand vector from per-finger (abd, mcp, pip, dip), fingers in ``FINGERS`` order."""
-    return np.concatenate([np.asarray(per_finger[f], float) for f in FINGERS])
-
-
 def ik_model(cfg: RobotConfig) -> mujoco.MjModel:
     """Arm-only model (palm site fixed on the flange) for mink IK of the palm pose."""
     xml = f'<mujoco model="fr3_ik"><compiler angle="radian" autolimits="true"/><worldbody>{arm_xml(cfg, with_hand=False)}</worldbody></mujoco>'

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from tacit_pipeline.common.protocol import PROTOCOL
+
 N_GEOM_GROUPS = 6  # mj_ray's geomgroup mask length (mjNGROUP)
 
 
@@ -33,7 +35,7 @@ class TactileConfig:
     pad_length: float = 0.028  # gel extent along x (m)
     pad_width: float = 0.021  # gel extent along y (m)
     rest_depth: float = 0.009  # undeformed gel depth (m)
-    active_depth: float = 0.0085  # a taxel is active below this depth (m), Paper §IV-D
+    active_depth: float = PROTOCOL.active_depth  # a taxel is active below this depth (m), Paper §IV-D
     dropout_rate: float = 0.01  # stationary fraction of invalid frames per stream
     mean_burst: float = 3.0  # mean length of an invalid burst (frames)
     target_groups: tuple[int, ...] = (0, 2)  # geom groups the gel senses (static scene, objects)
@@ -69,11 +71,6 @@ def gel_depth(hit_distance: np.ndarray, rest_depth: float) -> np.ndarray:
     """Gel depth per taxel: min(rest_depth, distance from the back face to the object); no hit (<0) -> rest."""
     d = np.asarray(hit_distance, dtype=np.float64)
     return np.where(d < 0, rest_depth, np.minimum(d, rest_depth))
-
-
-def active_cells(depth: np.ndarray, active_depth: float) -> np.ndarray:
-    """Active taxels: gel depth below the activation depth (Paper §III-A, §IV-D)."""
-    return np.asarray(depth) < active_depth
 
 
 def share_force(normal_force: float, indentation: np.ndarray, fallback_index: int | None) -> np.ndarray:
