@@ -7,9 +7,9 @@ import pandas as pd
 
 from policies.closed_loop import ClosedLoopConfig, evaluate_checkpoint, example_from_npz, example_to_npz
 from tacit_pipeline.evaluation import metrics as ev
-from tacit_pipeline.labels.coverage import label_coverage
 from tacit_pipeline.evaluation.report import render_report
 from tacit_pipeline.evaluation.rollout import RolloutConfig, write_parquet_atomic
+from tacit_pipeline.labels.coverage import label_coverage
 from tacit_pipeline.labels.training_set import read_labels_store
 
 from .labels import labels_path, observation_config

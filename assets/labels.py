@@ -5,10 +5,9 @@ from pathlib import Path
 import dagster as dg
 import pandas as pd
 
-from tacit_pipeline.episodes import format as fmt
 from tacit_pipeline.common.atomic import atomic_write_bytes
+from tacit_pipeline.episodes import format as fmt
 from tacit_pipeline.labels.coverage import label_coverage
-from tacit_pipeline.labels.plots import best_target_frame, plot_area_events, plot_target_overlay
 from tacit_pipeline.labels.observation import (
     ObservationConfig,
     balance_contact_budget,
@@ -17,6 +16,7 @@ from tacit_pipeline.labels.observation import (
     observation_record,
     with_calibration_workspace,
 )
+from tacit_pipeline.labels.plots import best_target_frame, plot_area_events, plot_target_overlay
 from tacit_pipeline.labels.training_set import (
     read_labels_store,
     read_observation_record,

@@ -7,10 +7,9 @@ import numpy as np
 import pandas as pd
 import zarr
 
+from tacit_pipeline.common.figures import rgb_depth_figure
 from tacit_pipeline.episodes.format import list_episodes
 from tacit_pipeline.episodes.validate import validate_episode
-
-from tacit_pipeline.common.figures import rgb_depth_figure
 
 from .plots import figure_markdown
 from .resources import TASKS, TacitSettings, write_json_atomic

@@ -51,8 +51,8 @@ class HeldoutEnv:
 
 
 def _configs(task: str, cfg: ClosedLoopConfig):
-    from tacit_pipeline.labels.observation import ObservationConfig
     from tacit_pipeline.evaluation.rollout import RolloutConfig
+    from tacit_pipeline.labels.observation import ObservationConfig
     from tacit_pipeline.sim.tasks import HELDOUT
 
     rc = cfg.rollout or RolloutConfig()
@@ -70,8 +70,13 @@ def checkpoint_protocol(checkpoint: str, task: str, cfg: ClosedLoopConfig) -> Cl
     A checkpoint written before configs were stored keeps ``cfg.observation`` (or defaults)."""
     import torch
 
-    from tacit_pipeline.labels.observation import (ObservationConfig, config_from_record, observation_record,
-                                                   record_difference, with_calibration_workspace)
+    from tacit_pipeline.labels.observation import (
+        ObservationConfig,
+        config_from_record,
+        observation_record,
+        record_difference,
+        with_calibration_workspace,
+    )
     from tacit_pipeline.sim.config import SimConfig
 
     name = os.path.basename(str(checkpoint))
@@ -105,8 +110,8 @@ def _run_session(args) -> tuple[pd.DataFrame, dict | None]:
     checkpoint, task, meta, cfg, session_index = args
     import torch
 
-    from tacit_pipeline.labels.observation import observation_from_frame
     from tacit_pipeline.evaluation.rollout import AttentionRecorder, run_trials
+    from tacit_pipeline.labels.observation import observation_from_frame
     from tacit_pipeline.sim.env import SimEnv
 
     from .train import load_policy

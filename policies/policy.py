@@ -8,7 +8,6 @@ add the attention loss with lambda_att = 0.05, A2.5 keeps the branch with lambda
 from __future__ import annotations
 
 import warnings
-
 from typing import Any
 
 import numpy as np

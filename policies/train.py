@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import io
 import os
 import random
 import time

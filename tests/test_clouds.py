@@ -3,16 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.label_factories import (
-    DEPTH_SCALE,
-    EXTRINSIC,
-    K,
-    SPHERE_CENTRE,
-    SPHERE_RADIUS,
-    make_episode,
-    render_depth,
-    schedule,
-)
 
 from tacit_pipeline.labels.clouds import (
     CloudConfig,
@@ -24,6 +14,16 @@ from tacit_pipeline.labels.clouds import (
     voxel_filter,
 )
 from tacit_pipeline.labels.taxels import six_channel_cloud, tactile_world_points
+from tests.label_factories import (
+    DEPTH_SCALE,
+    EXTRINSIC,
+    SPHERE_CENTRE,
+    SPHERE_RADIUS,
+    K,
+    make_episode,
+    render_depth,
+    schedule,
+)
 
 
 def _rot_z(angle: float) -> np.ndarray:

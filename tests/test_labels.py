@@ -6,6 +6,7 @@ import pytest
 
 from tacit_pipeline.labels.contact import ContactEvent
 from tacit_pipeline.labels.coverage import label_coverage
+from tacit_pipeline.labels.observation import ObservationConfig, balance_contact_budget, episode_labels
 from tacit_pipeline.labels.targets import (
     LabelConfig,
     budget_subsample,
@@ -16,7 +17,6 @@ from tacit_pipeline.labels.targets import (
     support_score,
     tacit_targets,
 )
-from tacit_pipeline.labels.observation import ObservationConfig, balance_contact_budget, episode_labels
 from tests.label_factories import default_fingertips, make_episode, pressed_centroid, schedule
 
 

@@ -8,11 +8,19 @@ import pytest
 import torch
 
 from policies import POLICY_NAMES, make_policy, policy_config, profile_config
-from policies.attention import (AttentionHead, attention_bce, attention_weights, masked_logits, peak_relevance,
-                                pooled_feature, scaled_entropy)
+from policies.attention import (
+    AttentionHead,
+    attention_bce,
+    attention_weights,
+    masked_logits,
+    peak_relevance,
+    pooled_feature,
+    scaled_entropy,
+)
 from policies.dataset import BatchSampler, load_training_set, window_indices
 from policies.normalizer import Normalizer, fit_stats, range_scale_offset
 from policies.policy import VisuotactileDiffusionPolicy
+
 from .policy_factories import identity_stats, make_batch, tiny_policy_config, write_training_set
 
 

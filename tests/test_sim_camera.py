@@ -3,6 +3,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from tacit_pipeline.labels.clouds import transform_points, unproject_depth
 from tacit_pipeline.sim.camera import (
     CameraConfig,
     RayCamera,
@@ -10,7 +11,6 @@ from tacit_pipeline.sim.camera import (
     look_at_extrinsic,
     pinhole_intrinsics,
 )
-from tacit_pipeline.labels.clouds import transform_points, unproject_depth
 
 SPHERE_C = np.array([0.55, 0.05, 0.10])
 SPHERE_R = 0.05

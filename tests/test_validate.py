@@ -120,7 +120,7 @@ def test_rewrite_is_atomic_and_keeps_old_on_failure(tmp_path):
     p = write_episode(tmp_path, ep)
     broken = tiny_episode("keep")
     broken.state = "not an array"  # fails inside the write
-    with pytest.raises(Exception):
+    with pytest.raises(ValueError):
         write_episode(tmp_path, broken)
     assert validate_episode(p) == []
     assert [q.name for q in tmp_path.iterdir()] == ["keep.zarr"]

@@ -14,7 +14,16 @@ from pathlib import Path
 import numpy as np
 import zarr
 
-from tacit_pipeline.episodes.format import DTYPES, FINGERTIPS, FORMAT, FORMAT_VERSION, JOINTS_PER_ARM, SENSED, TAXEL_GRID, list_episodes
+from tacit_pipeline.episodes.format import (
+    DTYPES,
+    FINGERTIPS,
+    FORMAT,
+    FORMAT_VERSION,
+    JOINTS_PER_ARM,
+    SENSED,
+    TAXEL_GRID,
+    list_episodes,
+)
 
 
 @dataclass(frozen=True)
@@ -194,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         if not res:
             print(f"{root}: no episodes found")
             n_bad += 1
-        for ep, faults in res.items():
+        for faults in res.values():
             n += 1
             n_bad += bool(faults)
             for f in faults:

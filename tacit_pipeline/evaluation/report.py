@@ -25,7 +25,6 @@ coverage.
 """
 from __future__ import annotations
 
-import io
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,10 +33,10 @@ import matplotlib.pyplot as plt  # headless: matplotlib picks Agg; notebooks kee
 import numpy as np
 import pandas as pd
 
-from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.common.atomic import atomic_write_bytes
-from tacit_pipeline.evaluation.metrics import EvalConfig
 from tacit_pipeline.common.figures import figure_png, plot_attention_overlay, project_points  # noqa: F401  (re-exported)
+from tacit_pipeline.evaluation import metrics as ev
+from tacit_pipeline.evaluation.metrics import EvalConfig
 
 MISSING = "—"
 POLICY_LABELS = {

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 import fpsample
 import numpy as np
 
-
 # Crop of an episode that names no workspace box: the whole room around the robot base (keeps everything).
 ROOM_MIN = (-1.0, -1.0, -0.1)
 ROOM_MAX = (1.5, 1.0, 1.5)

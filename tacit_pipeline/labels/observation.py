@@ -28,7 +28,13 @@ from tacit_pipeline.labels.contact import (
     frame_validity,
     onset_centroid,
 )
-from tacit_pipeline.labels.targets import LabelConfig, budget_subsample, contact_targets, supervising_events, tacit_targets
+from tacit_pipeline.labels.targets import (
+    LabelConfig,
+    budget_subsample,
+    contact_targets,
+    supervising_events,
+    tacit_targets,
+)
 from tacit_pipeline.labels.taxels import CHANNELS, six_channel_cloud, tactile_world_points
 
 CALIBRATION_KEYS = ("intrinsics", "extrinsic", "depth_scale", "taxel_positions", "sensor_to_fingertip")

@@ -9,13 +9,14 @@ from __future__ import annotations
 import matplotlib.pyplot as plt  # headless: matplotlib picks Agg; notebooks keep their backend
 import numpy as np
 
-from tacit_pipeline.labels.contact import EventConfig
 from tacit_pipeline.common.figures import plot_attention_overlay
+from tacit_pipeline.labels.contact import EventConfig
 
 
-def plot_area_events(labels, events_config: EventConfig = EventConfig(), hand: int = 0):
+def plot_area_events(labels, events_config: EventConfig, hand: int = 0):
     """ã_t (and raw a_t) of one episode and hand, the hysteresis thresholds, detected events
-    (orange) and TACIT-supervised frames (green) and TACIT-contact frames (purple ticks)."""
+    (orange) and TACIT-supervised frames (green) and TACIT-contact frames (purple ticks).
+    ``events_config`` is the one the labels were built with (θ_on; a label store records it)."""
     T = labels.n_frames
     t = np.arange(T) / labels.fps
     on = events_config.theta_on

@@ -9,11 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from tacit_pipeline.common.protocol import PROTOCOL
-
 from tacit_pipeline.sim.camera import CameraConfig
 from tacit_pipeline.sim.robot import RobotConfig
 from tacit_pipeline.sim.tactile import TactileConfig
-
 
 # front camera framing the workspace (objects, basket / fixture) at about 0.75 m, as a table-mounted D455
 CAMERA_EYE = (0.98, 0.05, 0.52)

@@ -17,9 +17,27 @@ import numpy as np
 
 from tacit_pipeline.sim.camera import RayCamera
 from tacit_pipeline.sim.config import SimConfig
-from tacit_pipeline.sim.robot import JOINT_NAMES, N_JOINTS, PAD_SITES, SENSED_TIP_SITES, TIP_SITES, home_q, joint_dof_indices, joint_qpos_indices, site_pose
+from tacit_pipeline.sim.robot import (
+    JOINT_NAMES,
+    N_JOINTS,
+    PAD_SITES,
+    SENSED_TIP_SITES,
+    TIP_SITES,
+    home_q,
+    joint_dof_indices,
+    joint_qpos_indices,
+    site_pose,
+)
 from tacit_pipeline.sim.tactile import TactileSensor
-from tacit_pipeline.sim.tasks import OBJECT_NAMES, build_model, check_task, endpoint_ok, jittered_xy, quasi_static, success_streak
+from tacit_pipeline.sim.tasks import (
+    OBJECT_NAMES,
+    build_model,
+    check_task,
+    endpoint_ok,
+    jittered_xy,
+    quasi_static,
+    success_streak,
+)
 
 RESET_CLEARANCE = 1e-4  # m the object starts above its resting height (settles during settle_time)
 

@@ -26,7 +26,7 @@ import mink
 import numpy as np
 
 from tacit_pipeline.episodes.format import Episode
-from tacit_pipeline.sim.config import ExpertConfig, SimConfig
+from tacit_pipeline.sim.config import SimConfig
 from tacit_pipeline.sim.env import SimEnv
 from tacit_pipeline.sim.robot import FINGERS, N_JOINTS, home_q, ik_model
 from tacit_pipeline.sim.tasks import target_xy

@@ -204,7 +204,7 @@ def arm_xml(cfg: RobotConfig, with_hand: bool = True) -> str:
         out.append(f'<joint name="joint{i + 1}" axis="0 0 1" range="{lo:.6g} {hi:.6g}" '
                    f'damping="{cfg.arm_damping:.6g}" armature="{cfg.arm_armature:.6g}"/>')
         nxt = _mdh_pos_quat(*rows[i + 1])[0]
-        geom = f'contype="0" conaffinity="0" group="1" rgba="0.92 0.92 0.92 1"'
+        geom = 'contype="0" conaffinity="0" group="1" rgba="0.92 0.92 0.92 1"'
         if np.linalg.norm(nxt) > 1e-6:
             out.append(f'<geom type="capsule" fromto="0 0 0 {_f(nxt)}" size="{cfg.arm_link_radius * (0.8 if i >= 4 else 1.0):.6g}" mass="{cfg.arm_link_mass:.6g}" {geom}/>')
         else:
