@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 export DAGSTER_HOME ?= $(CURDIR)/.dagster_home
 export MPLBACKEND := Agg
 
-.PHONY: env run test bench validate dev reproduce clean
+.PHONY: env run lint test bench validate dev reproduce clean
 
 env: $(STAMP)
 
@@ -33,7 +33,11 @@ run: env $(DAGSTER_HOME)/dagster.yaml
 reproduce: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan reproduce
 
-test: env
+lint: env
+	$(BIN)/ruff check .
+
+# lint first: a tree that ruff rejects does not get tested
+test: lint
 	$(BIN)/python -m pytest -q
 
 bench: env

@@ -43,7 +43,8 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
         policy, seed = partition_policy_seed(context)
         ckpt = checkpoint_dir(settings, task, policy, seed) / "checkpoint.pt"
         if not ckpt.exists():
-            raise FileNotFoundError(f"task {task}: checkpoint {ckpt} missing: materialise {task}/policy [{policy}|{seed}] first")
+            raise FileNotFoundError(f"task {task}: checkpoint {ckpt} missing: materialise {task}/policy "
+                                    f"[{policy}|{seed}] first")
         cfg = ClosedLoopConfig(split=split, workers=settings.eval_workers, rollout=rollout_config(settings),
                                sim=sim_config(settings), observation=observation_config(settings))
         logs, example = evaluate_checkpoint(

@@ -48,7 +48,8 @@ def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
         if recorded:
             paths = list_episodes(recorded)
             if not paths:
-                raise ValueError(f"task {task}: recorded directory {recorded}: expected at least one <episode>.zarr store")
+                raise ValueError(f"task {task}: recorded directory {recorded}: "
+                                 "expected at least one <episode>.zarr store")
             source = f"recorded: {recorded}"
         else:
             from tacit_pipeline.sim.cli import generate_dataset

@@ -34,7 +34,8 @@ class TacitSettings(dg.ConfigurableResource):
     # task writes its table workspace into the episode attributes; recorded data may too).
     crop_min: list[float] | None = None
     crop_max: list[float] | None = None
-    theta_on: float = EventConfig.theta_on  # cells; SPEC §3: 5 for robot-like data (ours, 20 Hz sim), 20 at paper sim scale
+    # cells; SPEC §3: 5 for robot-like data (ours, 20 Hz sim), 20 at paper sim scale
+    theta_on: float = EventConfig.theta_on
     train_max_steps: int = int(os.environ.get("TACIT_TRAIN_MAX_STEPS", "0"))  # 0: the profile's budget
     observe_every: int = 50  # training steps per context.log line / AssetObservation
     eval_workers: int = int(os.environ.get("TACIT_EVAL_WORKERS", "2"))  # parallel sessions (one core each)
@@ -61,7 +62,8 @@ class TacitSettings(dg.ConfigurableResource):
         """Episode stores of the last materialised raw asset of ``task``."""
         p = self.manifest_path(task)
         if not p.exists():
-            raise FileNotFoundError(f"task {task}: raw manifest {p} missing: materialise {task}/raw_demonstrations first")
+            raise FileNotFoundError(f"task {task}: raw manifest {p} missing: "
+                                    f"materialise {task}/raw_demonstrations first")
         return [Path(e) for e in json.loads(p.read_text())["episodes"]]
 
 

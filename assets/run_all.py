@@ -37,7 +37,8 @@ def run_stage(steps, jobs: int, logdir: Path) -> None:
             log = logdir / (name.replace("/", "_").replace(",", "+").replace("|", "_") + ".log")
             print(f"--> {name}   (log: {log})", flush=True)
             fh = open(log, "w")
-            running.append((subprocess.Popen(command(sel, part), env=env, stdout=fh, stderr=subprocess.STDOUT), name, time.time(), log))
+            running.append((subprocess.Popen(command(sel, part), env=env, stdout=fh, stderr=subprocess.STDOUT), name,
+                            time.time(), log))
         time.sleep(1)
         for item in list(running):
             proc, name, t0, log = item
@@ -56,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--list", action="store_true", help="print the plan and exit")
     ap.add_argument("--plan", default="default", choices=["default", "reproduce"])
-    ap.add_argument("--jobs", type=int, default=int(os.environ.get("TACIT_JOBS", "3")), help="steps side by side (3 keeps both cores busy while three policies train)")
+    ap.add_argument("--jobs", type=int, default=int(os.environ.get("TACIT_JOBS", "3")),
+                    help="steps side by side (3 keeps both cores busy while three policies train)")
     args = ap.parse_args(argv)
     from .plan import stages
 

@@ -31,8 +31,8 @@ def checkpoint_dir(settings: TacitSettings, task: str, policy: str, seed: int) -
 def policy_asset(task: str) -> dg.AssetsDefinition:
     @dg.asset(key=[task, "policy"], deps=[dg.AssetKey([task, "training_set"])], group_name=task,
               partitions_def=POLICY_PARTITIONS, kinds={"pytorch"},
-              description="A trained policy checkpoint (A1 DP3, A2 fusion, A2.5, TACIT, TACIT-contact) per training seed; "
-                          "resumes from its last checkpoint when re-run.")
+              description="A trained policy checkpoint (A1 DP3, A2 fusion, A2.5, TACIT, TACIT-contact) per training "
+                          "seed; resumes from its last checkpoint when re-run.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         name, seed = partition_policy_seed(context)
         out = checkpoint_dir(settings, task, name, seed)
@@ -56,9 +56,11 @@ def policy_asset(task: str) -> dg.AssetsDefinition:
             "resumed_from_step": result.resumed_from_step,
             "samples_per_second": float(result.samples_per_second), "wall_time_s": float(result.wall_time_s),
             "device": result.device,
-            "parameters": dg.MetadataValue.md(pd.Series(result.parameter_counts, name="parameters").to_frame().to_markdown()),
+            "parameters": dg.MetadataValue.md(pd.Series(result.parameter_counts,
+                                                        name="parameters").to_frame().to_markdown()),
             "final_losses": dg.MetadataValue.md(hist.tail(1).to_markdown(index=False)) if len(hist) else "none",
-            "loss_curve": png_markdown(plot_loss_curve(result.loss_history, f"{task} {name} seed {seed}"), "loss curve"),
+            "loss_curve": png_markdown(plot_loss_curve(result.loss_history, f"{task} {name} seed {seed}"),
+                                       "loss curve"),
             "checkpoint": dg.MetadataValue.path(result.checkpoint_path),
         })
 

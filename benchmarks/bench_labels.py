@@ -101,9 +101,11 @@ def run(episode_paths, config: ObservationConfig | None = None, open3d_max_frame
     }
     print(
         f"{result['episodes']} episodes, {frames} frames, image {result['image']}: "
-        f"read {t_read:.3f} s (all arrays {t_read_all:.3f} s), chain {t_chain:.3f} s ({result['chain_ms_per_frame']:.2f} ms/frame), "
+        f"read {t_read:.3f} s (all arrays {t_read_all:.3f} s), chain {t_chain:.3f} s "
+        f"({result['chain_ms_per_frame']:.2f} ms/frame), "
         f"open3d {t_o3d:.3f} s{' (extrapolated)' if result['open3d_extrapolated'] else ''}; "
-        f"chain/read {result['chain_over_read']:.2f} (goal <= 4), open3d/chain {result['open3d_over_chain']:.1f} (goal >= 10)"
+        f"chain/read {result['chain_over_read']:.2f} (goal <= 4), "
+        f"open3d/chain {result['open3d_over_chain']:.1f} (goal >= 10)"
     )
     return result
 

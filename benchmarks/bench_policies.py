@@ -51,7 +51,8 @@ def synthetic_batch(name: str, profile: str, batch_size: int, seed: int = 0) -> 
 def _stats(batch: dict) -> dict:
     pc = batch["obs"]["point_cloud"].numpy()
     return fit_stats({"agent_pos": batch["obs"]["agent_pos"].numpy(), "action": batch["action"].numpy(),
-                      "point_xyz": pc[..., :3], "force": pc[..., 3:4], "dp3_xyz": batch["obs"]["dp3_point_cloud"].numpy()})
+                      "point_xyz": pc[..., :3], "force": pc[..., 3:4],
+                      "dp3_xyz": batch["obs"]["dp3_point_cloud"].numpy()})
 
 
 def _sync(device: torch.device) -> None:
@@ -121,7 +122,8 @@ def replan_ms(profile: str, device: torch.device, reps: int = 10, name: str = "t
 
 
 def run(profile: str = "cpu", device: str = "auto", paper_reps: int = 3) -> dict:
-    dev = torch.device("cuda" if device == "auto" and torch.cuda.is_available() else ("cpu" if device == "auto" else device))
+    dev = torch.device("cuda" if device == "auto" and torch.cuda.is_available()
+                       else ("cpu" if device == "auto" else device))
     timing = train_step_seconds(("a2_vt_fusion", "tacit"), profile, dev)
     sec = {k: v["min"] for k, v in timing.items()}
     bs = 16

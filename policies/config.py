@@ -111,9 +111,11 @@ class PolicyConfig:
         if self.arms not in (1, 2):
             raise ValueError(f"policy config {self.name}: arms {self.arms}: expected 1 or 2")
         if self.cloud_key not in ("point_cloud", "dp3_point_cloud"):
-            raise ValueError(f"policy config {self.name}: cloud_key {self.cloud_key!r}: expected point_cloud or dp3_point_cloud")
+            raise ValueError(f"policy config {self.name}: cloud_key {self.cloud_key!r}: expected point_cloud or "
+                             "dp3_point_cloud")
         if self.target_source not in ("tacit", "contact", "none"):
-            raise ValueError(f"policy config {self.name}: target_source {self.target_source!r}: expected tacit, contact or none")
+            raise ValueError(f"policy config {self.name}: target_source {self.target_source!r}: expected tacit, "
+                             "contact or none")
         if self.use_attention and self.point_channels != 6:
             raise ValueError(f"policy config {self.name}: point_channels {self.point_channels}: attention needs 6")
         factor = 2 ** (len(self.down_dims) - 1)

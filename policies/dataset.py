@@ -126,7 +126,8 @@ def load_training_set(path: str | Path, config: PolicyConfig) -> TrainingSet:
         target = _read(root, f"data/{tkey}", name).astype(np.float32)
         mask = _read(root, f"data/{mkey}", name).astype(bool)
         if target.shape != (T, arms, n_camera):
-            raise ValueError(f"training set {name}: array 'data/{tkey}': expected shape {(T, arms, n_camera)}, got {target.shape}")
+            raise ValueError(f"training set {name}: array 'data/{tkey}': expected shape {(T, arms, n_camera)}, got "
+                             f"{target.shape}")
         if mask.shape != (T, arms):
             raise ValueError(f"training set {name}: array 'data/{mkey}': expected shape {(T, arms)}, got {mask.shape}")
     return TrainingSet(str(path), arms, n_camera, ends, state, action, config.cloud_key, cloud, target, mask, attrs)

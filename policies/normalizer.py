@@ -67,7 +67,8 @@ class Normalizer(nn.Module):
             lo = np.asarray(stats[name]["min"], dtype=np.float32).reshape(-1)
             hi = np.asarray(stats[name]["max"], dtype=np.float32).reshape(-1)
             if lo.shape != (d,) or hi.shape != (d,):
-                raise ValueError(f"normaliser: field {name!r}: expected min/max of shape ({d},), got {lo.shape}/{hi.shape}")
+                raise ValueError(f"normaliser: field {name!r}: expected min/max of shape ({d},), got "
+                                 f"{lo.shape}/{hi.shape}")
             scale, offset = range_scale_offset(lo, hi, self.eps)
             dev = getattr(self, f"{name}_scale").device
             getattr(self, f"{name}_scale").copy_(torch.as_tensor(scale, device=dev))

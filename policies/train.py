@@ -125,7 +125,8 @@ def train(policy_name: str, training_set_path: str | os.PathLike, out_dir: str |
         try:
             arms = int(zarr.open_group(str(training_set_path), mode="r").attrs.get("arms", 1))
         except Exception as exc:  # noqa: BLE001
-            raise ValueError(f"training set {Path(training_set_path).name}: expected a zarr group ({type(exc).__name__})") from None
+            raise ValueError(f"training set {Path(training_set_path).name}: expected a zarr group "
+                             f"({type(exc).__name__})") from None
     pcfg = policy_config(policy_name, cfg.policy, arms)
     dev = resolve_device(device)
     previous = torch.are_deterministic_algorithms_enabled()
@@ -212,7 +213,8 @@ def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg,
         wall_time_s=wall, parameter_counts=policy.parameter_counts(), resumed_from_step=resumed_from, device=str(dev))
 
 
-def load_policy(checkpoint_path: str | os.PathLike, use_ema: bool = True, device: str = "cpu") -> VisuotactileDiffusionPolicy:
+def load_policy(checkpoint_path: str | os.PathLike, use_ema: bool = True,
+                device: str = "cpu") -> VisuotactileDiffusionPolicy:
     """The trained policy of a checkpoint (EMA weights by default), in eval mode."""
     path = Path(checkpoint_path)
     try:

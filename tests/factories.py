@@ -12,7 +12,8 @@ def pose(t=(0.0, 0.0, 0.0)) -> np.ndarray:
     return T
 
 
-def tiny_episode(episode_id: str = "ep000", T: int = 60, H: int = 6, W: int = 8, arms: int = 1, source: str = "sim") -> Episode:
+def tiny_episode(episode_id: str = "ep000", T: int = 60, H: int = 6, W: int = 8, arms: int = 1,
+                 source: str = "sim") -> Episode:
     rng = np.random.default_rng(0)
     S, F, D = 3 * arms, 4 * arms, 23 * arms
     K = np.array([[10.0, 0, W / 2], [0, 10.0, H / 2], [0, 0, 1]])

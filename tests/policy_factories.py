@@ -11,7 +11,8 @@ import zarr
 from policies.config import PolicyConfig, TrainConfig, policy_config
 
 
-def tiny_arch(n_camera: int = 24, n_tactile_per_arm: int = 12, a1_single: int = 30, a1_bimanual: int = 40) -> PolicyConfig:
+def tiny_arch(n_camera: int = 24, n_tactile_per_arm: int = 12, a1_single: int = 30,
+              a1_bimanual: int = 40) -> PolicyConfig:
     """A small backbone and small clouds (tests run in seconds); feature sizes stay the paper's."""
     return PolicyConfig(down_dims=(16, 32, 64), diffusion_step_embed_dim=16, n_groups=4, kernel_size=3,
                         n_camera=n_camera, n_tactile_per_arm=n_tactile_per_arm,

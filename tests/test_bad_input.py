@@ -27,7 +27,8 @@ def _run(settings):
     job = dg.define_asset_job("bad_input", selection=SELECTION)
     d = dg.Definitions(assets=defs.assets, asset_checks=defs.asset_checks, jobs=[job],
                        resources={"settings": settings})
-    return d.resolve_job_def("bad_input").execute_in_process(instance=dg.DagsterInstance.ephemeral(), raise_on_error=False)
+    return d.resolve_job_def("bad_input").execute_in_process(instance=dg.DagsterInstance.ephemeral(),
+                                                             raise_on_error=False)
 
 
 def _digest(root: Path) -> str:
@@ -97,7 +98,8 @@ def test_malformed_episode_fails_the_blocking_format_check(tmp_path):
     write_episode(rec, ep)
     result = _run(_settings(tmp_path, rec))
     assert not result.success
-    checks = [e.asset_check_evaluation_data for e in result.all_events if e.event_type_value == "ASSET_CHECK_EVALUATION"]
+    checks = [e.asset_check_evaluation_data for e in result.all_events
+              if e.event_type_value == "ASSET_CHECK_EVALUATION"]
     assert checks and not checks[0].passed
     assert "episode nan_state: array 'robot/state'" in checks[0].metadata["first_faults"].value
     assert not (tmp_path / "data" / "ball" / "labels.zarr").exists()  # blocked before labels ran

@@ -38,7 +38,8 @@ def test_unprojection_round_trip_with_known_K_and_extrinsic():
     for v, u, d in pixels:
         depth[v, u] = d
     cam = unproject_depth(depth, 0.001, Kx)
-    expected_cam = np.array([[(u - 4.0) * d / 1000 / 500.0, (v - 3.0) * d / 1000 / 400.0, d / 1000] for v, u, d in sorted(pixels)])
+    expected_cam = np.array([[(u - 4.0) * d / 1000 / 500.0, (v - 3.0) * d / 1000 / 400.0, d / 1000]
+                             for v, u, d in sorted(pixels)])
     np.testing.assert_allclose(cam, expected_cam, atol=1e-12)  # row-major order, zeros dropped
 
     T = np.eye(4)
@@ -144,7 +145,8 @@ def test_observation_from_frame_equals_episode_labels_frame():
     ep = make_episode(schedule(12, 3, [(4, 9, 1, 30)]))
     lb = episode_labels(ep)
     t = 6
-    frame = {path: getattr(ep, attr)[t] for path, attr in ARRAYS.items() if path.split("/")[0] in ("camera", "tactile", "robot")
+    frame = {path: getattr(ep, attr)[t] for path, attr in ARRAYS.items()
+             if path.split("/")[0] in ("camera", "tactile", "robot")
              and getattr(ep, attr).ndim and getattr(ep, attr).shape[0] == ep.n_frames}
     obs = observation_from_frame(frame, episode_calibration(ep))
     np.testing.assert_array_equal(obs["point_cloud"], lb.point_cloud[t])
@@ -205,7 +207,8 @@ def test_episode_clouds_equal_the_per_frame_composition_bit_for_bit():
     K2 = K.copy()
     K2[:2] *= 2
     tilt = np.eye(4)
-    tilt[:3, :3] = _rot_z(0.3) @ np.array([[1.0, 0.0, 0.0], [0.0, np.cos(0.2), -np.sin(0.2)], [0.0, np.sin(0.2), np.cos(0.2)]])
+    tilt[:3, :3] = _rot_z(0.3) @ np.array([[1.0, 0.0, 0.0], [0.0, np.cos(0.2), -np.sin(0.2)],
+                                           [0.0, np.sin(0.2), np.cos(0.2)]])
     tilt[:3, 3] = [0.02, -0.01, 0.0]
     for E in (EXTRINSIC, tilt @ EXTRINSIC):  # straight down (rays with exact zero components) and tilted
         # a box whose faces pass exactly through recorded points (the closed box keeps them)
@@ -213,9 +216,11 @@ def test_episode_clouds_equal_the_per_frame_composition_bit_for_bit():
         core = w[np.all(np.abs(w[:, :2] - np.median(w[:, :2], axis=0)) < 0.06, axis=1)]
         lo, hi = tuple(core.min(axis=0).tolist()), tuple(core.max(axis=0).tolist())
         kept = crop_box(w, lo, hi)
-        assert all(np.any(kept[:, d] == lo[d]) and np.any(kept[:, d] == hi[d]) for d in range(3))  # points on every face
+        # points on every face
+        assert all(np.any(kept[:, d] == lo[d]) and np.any(kept[:, d] == hi[d]) for d in range(3))
         boxes = [(lo, hi), ((-0.2, -0.2, 0.003), (0.3, 0.2, 0.1))]
-        for (bmin, bmax), voxel, dtype in [(b, 0.005, np.uint16) for b in boxes] + [(boxes[0], 1e-7, np.uint16), (boxes[1], 0.005, np.float64)]:
+        for (bmin, bmax), voxel, dtype in [(b, 0.005, np.uint16) for b in boxes] + [(boxes[0], 1e-7, np.uint16),
+                                                                                    (boxes[1], 0.005, np.float64)]:
             # voxel 1e-7 m: the joint voxel key would overflow int64 (per-frame fallback);
             # float depth: no uint16 depth window (every return is unprojected)
             cfg = CloudConfig(crop_min=bmin, crop_max=bmax, voxel_size=voxel, n_camera=40, n_dp3=90,

@@ -159,7 +159,8 @@ def test_onset_centroid_percentile_selection_over_first_eight_valid_frames():
 def test_onset_centroid_all_equal_keeps_all_and_nan_without_contact():
     counts = np.array([5, 5, 5, 5])
     centroids = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]])
-    np.testing.assert_allclose(onset_centroid(counts, centroids, np.ones(4, bool), ContactEvent(0, 4), 8, 80.0), [1.5, 0, 0])
+    np.testing.assert_allclose(onset_centroid(counts, centroids, np.ones(4, bool), ContactEvent(0, 4), 8, 80.0), [1.5,
+                                                                                                                  0, 0])
     assert np.all(np.isnan(onset_centroid(np.zeros(4), centroids, np.ones(4, bool), ContactEvent(0, 4), 8, 80.0)))
 
 

@@ -68,7 +68,8 @@ def test_notebook_reuses_label_assets(labelled, env):
     old = {k: os.environ.get(k) for k in ("TACIT_DATA_ROOT", "TACIT_TASK")}
     os.environ.update(TACIT_DATA_ROOT=env["TACIT_DATA_ROOT"], TACIT_TASK="ball")
     try:
-        NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(ROOT / "notebooks")}}).execute()
+        NotebookClient(nb, timeout=300, kernel_name="python3",
+                       resources={"metadata": {"path": str(ROOT / "notebooks")}}).execute()
     finally:
         for k, v in old.items():
             os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)

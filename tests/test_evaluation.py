@@ -197,7 +197,8 @@ def make_log(task="ball", policy="tacit", seed=1, follow=True, reach_at=None, su
                     palm = obj0 + [0.5, 0, 0] if t < reach_at else obj0 + [0.1, 0, 0]
                 row = dict(task=task, policy=policy, seed=seed, trial=trial, placement=p, session=r,
                            step=k, time=t, tactile_active=touch is not None and k >= touch, success=success)
-                for name, v in (("palm", palm), ("obj", obj0), ("tip0", palm), ("tip1", palm + 0.01), ("tip2", palm - 0.01)):
+                for name, v in (("palm", palm), ("obj", obj0), ("tip0", palm), ("tip1", palm + 0.01), ("tip2",
+                                                                                                       palm - 0.01)):
                     row.update({f"{name}_{a}": v[i] for i, a in enumerate("xyz")})
                 c = obj0 + [0, 0, 0.03] if attention else np.full(3, np.nan)
                 pk = obj0 + [0.01, 0, 0] if attention else np.full(3, np.nan)

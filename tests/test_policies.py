@@ -227,7 +227,8 @@ def test_cloud_normalisation_leaves_masks_unchanged():
 def test_predict_action_shapes_and_units(name, arms):
     cfg = tiny_policy_config(name, arms)
     stats = identity_stats(cfg)
-    stats["action"] = {"min": np.full(cfg.action_dim, 10.0, np.float32), "max": np.full(cfg.action_dim, 20.0, np.float32)}
+    stats["action"] = {"min": np.full(cfg.action_dim, 10.0, np.float32), "max": np.full(cfg.action_dim, 20.0,
+                                                                                        np.float32)}
     p = tiny(name, arms, stats).eval()
     obs = make_batch(cfg, 2)["obs"]
     out = p.predict_action(obs, generator=gen(3))
@@ -244,9 +245,11 @@ def test_predict_action_shapes_and_units(name, arms):
     xyz = obs["point_cloud"][:, :m, :3]
     assert out["attention_weights"].shape == (2, arms, m)
     assert torch.allclose(out["attention_weights"].sum(-1), torch.ones(2, arms))
-    assert torch.allclose(out["attention_centroid"], torch.einsum("bam,bmc->bac", out["attention_weights"], xyz), atol=1e-6)
+    assert torch.allclose(out["attention_centroid"], torch.einsum("bam,bmc->bac", out["attention_weights"], xyz),
+                          atol=1e-6)
     lo, hi = xyz.amin(1), xyz.amax(1)
-    assert torch.all(out["attention_centroid"] >= lo[:, None] - 1e-6) and torch.all(out["attention_centroid"] <= hi[:, None] + 1e-6)
+    assert torch.all(out["attention_centroid"] >= lo[:, None] - 1e-6)
+    assert torch.all(out["attention_centroid"] <= hi[:, None] + 1e-6)
     top = out["attention_weights"].argmax(-1)
     for b in range(2):
         for a in range(arms):

@@ -193,7 +193,8 @@ def test_run_trials_design_and_parquet(tmp_path):
         envs.append(FakeEnv())
         return envs[-1]
 
-    df = run_trials(factory, FakePolicy([0.5, 0, 0.05]), obs_builder, {"task": "peg", "policy": "a2_vt_fusion", "seed": 2},
+    df = run_trials(factory, FakePolicy([0.5, 0, 0.05]), obs_builder, {"task": "peg", "policy": "a2_vt_fusion",
+                                                                       "seed": 2},
                     cfg, progress=lambda i, n, info: seen.append((i, n, info["placement"])))
     trials = df.groupby("trial").first()
     assert len(trials) == 30 and len(envs) == 3

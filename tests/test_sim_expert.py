@@ -69,7 +69,8 @@ def test_grasp_contact_is_sensed_on_the_object_surface(demo):
     cfg = SimConfig().task
     for t in contact[:10]:
         s = int(np.argmax(counts[t]))
-        world = taxels_to_world(ep.fingertip_poses[t, fidx[s]], ep.sensor_to_fingertip[s], ep.taxel_positions[active[t, s]])
+        world = taxels_to_world(ep.fingertip_poses[t, fidx[s]], ep.sensor_to_fingertip[s], ep.taxel_positions[active[t,
+                                                                                                                     s]])
         assert surface_distance(task, ep.objects[t, 0], world.mean(axis=0), cfg)[0] < 0.010
 
 

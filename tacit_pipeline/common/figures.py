@@ -40,7 +40,8 @@ def project_points(points, intrinsics, extrinsic) -> tuple[np.ndarray, np.ndarra
     k = np.asarray(intrinsics, dtype=np.float64)
     e = np.asarray(extrinsic, dtype=np.float64)
     if k.shape != (3, 3) or e.shape != (4, 4):
-        raise ValueError(f"attention example: fields 'intrinsics'/'extrinsic': expected (3,3)/(4,4), got {k.shape}/{e.shape}")
+        raise ValueError("attention example: fields 'intrinsics'/'extrinsic': expected (3,3)/(4,4), got "
+                         f"{k.shape}/{e.shape}")
     cam = (np.linalg.inv(e) @ np.c_[p, np.ones(len(p))].T).T[:, :3]
     front = cam[:, 2] > 1e-9
     z = np.where(front, cam[:, 2], 1.0)
@@ -61,7 +62,8 @@ def plot_attention_overlay(rgb, intrinsics, extrinsic, camera_points, weights, o
         raise ValueError(f"attention example: field 'weights': expected ({pts.shape[0]},), got {w.shape}")
     obj = np.asarray(object_position, dtype=np.float64).reshape(3)
     peak = pts[int(np.argmax(w))] if peak is None else np.asarray(peak, dtype=np.float64).reshape(3)
-    centroid = (w[:, None] * pts).sum(0) / max(w.sum(), 1e-12) if centroid is None else np.asarray(centroid, dtype=np.float64).reshape(3)
+    centroid = (w[:, None] * pts).sum(0) / max(w.sum(), 1e-12) if centroid is None else np.asarray(centroid,
+                                                                                                   dtype=np.float64).reshape(3)
     fig, ax = plt.subplots(figsize=(5.0, 5.0 * img.shape[0] / max(img.shape[1], 1)), layout="constrained")
     ax.imshow(img)
     uv, front = project_points(pts, intrinsics, extrinsic)

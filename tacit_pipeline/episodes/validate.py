@@ -55,7 +55,8 @@ def _rigid_faults(name: str, path: str, T: np.ndarray, cfg: ValidationConfig) ->
             f"worst deviation {max(ortho, det):.2e}"
         )
     if len(M) and np.abs(M[:, :3, 3]).max() > cfg.max_translation:
-        faults.append(f"episode {name}: array '{path}': expected translations within {cfg.max_translation} m of the base")
+        faults.append(f"episode {name}: array '{path}': expected translations within {cfg.max_translation} m of the "
+                      "base")
     return faults
 
 
@@ -113,7 +114,8 @@ def validate_episode(path: str | Path, config: ValidationConfig | None = None) -
     arms = int(a["arms"]) if arms_ok else 1
     need("fingertips", lambda v: v == [list(FINGERTIPS)] * arms, f"{[list(FINGERTIPS)] * arms}")
     need("sensed", lambda v: v == [list(SENSED)] * arms, f"{[list(SENSED)] * arms}")
-    need("placement", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0, "a non-negative integer region id")
+    need("placement", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+         "a non-negative integer region id")
     need("source", lambda v: v in cfg.sources, f"one of {cfg.sources}")
 
     arrays = {}
@@ -147,14 +149,17 @@ def validate_episode(path: str | Path, config: ValidationConfig | None = None) -
     if "camera/depth" in good:
         ds = good["camera/depth"].attrs.get("depth_scale")
         if not isinstance(ds, (int, float)) or not (0 < float(ds) <= cfg.max_depth_scale):
-            faults.append(f"episode {name}: array 'camera/depth' attribute 'depth_scale': expected metres per unit in (0, {cfg.max_depth_scale}], got {ds!r}")
+            faults.append(f"episode {name}: array 'camera/depth' attribute 'depth_scale': expected metres per unit in "
+                          f"(0, {cfg.max_depth_scale}], got {ds!r}")
     if "truth/objects" in good:
         names = good["truth/objects"].attrs.get("names")
         if not isinstance(names, list) or len(names) != K:
-            faults.append(f"episode {name}: array 'truth/objects' attribute 'names': expected {K} object names, got {names!r}")
+            faults.append(f"episode {name}: array 'truth/objects' attribute 'names': expected {K} object names, got "
+                          f"{names!r}")
     # physics on the float arrays (calibrations fully; big per-frame arrays in chunks)
     for p in ("time", "camera/intrinsics", "camera/extrinsic", "tactile/taxel_positions", "tactile/sensor_to_fingertip",
-              "robot/fingertip_poses", "robot/palm_pose", "robot/state", "robot/action", "tactile/depth", "tactile/force",
+              "robot/fingertip_poses", "robot/palm_pose", "robot/state", "robot/action", "tactile/depth",
+              "tactile/force",
               "truth/objects"):
         if p in good and not np.isfinite(good[p][...]).all():
             faults.append(f"episode {name}: array '{p}': expected finite values, found NaN or inf")
@@ -167,7 +172,8 @@ def validate_episode(path: str | Path, config: ValidationConfig | None = None) -
         K3 = good["camera/intrinsics"][...]
         if not (K3[0, 0] > 0 and K3[1, 1] > 0 and np.allclose(K3[2], [0, 0, 1]) and K3[1, 0] == 0 and K3[0, 1] == 0
                 and 0 < K3[0, 2] < W and 0 < K3[1, 2] < H):
-            faults.append(f"episode {name}: array 'camera/intrinsics': expected a pinhole K (fx, fy > 0, principal point inside the {W}x{H} image, last row [0, 0, 1])")
+            faults.append(f"episode {name}: array 'camera/intrinsics': expected a pinhole K (fx, fy > 0, principal "
+                          f"point inside the {W}x{H} image, last row [0, 0, 1])")
     for p in ("camera/extrinsic", "tactile/sensor_to_fingertip", "robot/fingertip_poses", "robot/palm_pose"):
         if p in good:
             faults += _rigid_faults(name, p, good[p][...], cfg)

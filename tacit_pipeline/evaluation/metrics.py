@@ -245,7 +245,8 @@ def tracking_slope(q, o, placement, config: EvalConfig = EvalConfig()) -> SlopeR
     o = np.asarray(o, dtype=np.float64)
     pl = np.asarray(placement)
     if q.ndim != 1 or q.shape != o.shape or pl.shape != q.shape:
-        raise ValueError(f"fields 'q', 'o', 'placement': expected equal (J,) shapes, got {q.shape}, {o.shape}, {pl.shape}")
+        raise ValueError(f"fields 'q', 'o', 'placement': expected equal (J,) shapes, got {q.shape}, {o.shape}, "
+                         f"{pl.shape}")
     if not (np.isfinite(q).all() and np.isfinite(o).all()):
         raise ValueError("fields 'q', 'o': expected finite values")
     labels, inv = np.unique(pl, return_inverse=True)

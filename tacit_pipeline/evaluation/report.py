@@ -167,7 +167,8 @@ def table_controls(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) ->
             cells = {p: [_cell(s, task, p, seed, m) for seed in cfg.seeds] for p in cfg.control_policies}
             ns = [c[1] for cs in cells.values() for c in cs if c is not None]
             n = str(max(ns)) if ns else MISSING
-            rows.append([", ".join(MISSING if c is None else str(c[0]) for c in cells[p]) for p in cfg.control_policies])
+            rows.append([", ".join(MISSING if c is None else str(c[0]) for c in cells[p])
+                         for p in cfg.control_policies])
             index.append(f"{_measure_label(task, m)} (/{n})")
     return pd.DataFrame(rows, index=pd.Index(index, name="Measure"),
                         columns=[_label(p) for p in cfg.control_policies])
@@ -241,7 +242,8 @@ def table_attention(att: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd
                     rows.append([MISSING] * 3)
                 else:
                     r = g.iloc[0]
-                    rows.append([f"{1000 * r['peak_median']:.1f}", f"{1000 * r['centroid_median']:.1f}", str(int(r["n_frames"]))])
+                    rows.append([f"{1000 * r['peak_median']:.1f}", f"{1000 * r['centroid_median']:.1f}",
+                                 str(int(r["n_frames"]))])
     return pd.DataFrame(rows, index=pd.Index(index, name="Task / policy / seed"),
                         columns=["Peak error (mm)", "Centroid error (mm)", "Frames"])
 
@@ -324,7 +326,8 @@ def distance_curves(trials_df: pd.DataFrame, task: str, cfg: ReportConfig = Repo
         g = df[df["policy"] == p]
         if g.empty:
             continue
-        d = np.linalg.norm(g[["palm_x", "palm_y", "palm_z"]].to_numpy() - g[["obj_x", "obj_y", "obj_z"]].to_numpy(), axis=1)
+        d = np.linalg.norm(g[["palm_x", "palm_y", "palm_z"]].to_numpy() - g[["obj_x", "obj_y", "obj_z"]].to_numpy(),
+                           axis=1)
         t = g["time"] - g.groupby("trial")["time"].transform("min")
         agg = pd.DataFrame({"step": g["step"].to_numpy(), "t": t.to_numpy(), "d": d}).groupby("step")
         mean, n = agg["d"].mean(), agg["d"].count()
@@ -388,7 +391,8 @@ def plot_coverage(coverage):
     x = np.arange(len(df))
     ax.bar(x, df["percent"].astype(float).to_numpy())
     for i, (_, r) in enumerate(df.iterrows()):
-        ax.text(i, float(r["percent"]), f"{int(r['retained'])}/{int(r['total'])}\n{float(r['events_per_demo']):.1f} ev/demo",
+        ax.text(i, float(r["percent"]),
+                f"{int(r['retained'])}/{int(r['total'])}\n{float(r['events_per_demo']):.1f} ev/demo",
                 ha="center", va="bottom", fontsize=7)
     ax.set_xticks(x, [str(t) for t in df.index])
     ax.set_ylabel("supervised frames (%)")
@@ -437,7 +441,8 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
     md = ["# TACIT: closed-loop results from our runs", ""]
     if has_log:
         n_trials = len(summary)
-        md += [f"{n_trials} trials; primary seed {cfg.primary_seed}; '{MISSING}' marks a policy, seed or task not run.", ""]
+        md += [f"{n_trials} trials; primary seed {cfg.primary_seed}; '{MISSING}' marks a policy, seed or task not run.",
+               ""]
     else:
         md += [f"No trial logs were given; every cell is '{MISSING}'.", ""]
     for name, title, tab in tables:
@@ -461,7 +466,8 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         title = f"t = {float(e['time']):.1f} s" if "time" in e else None
         figs.append(("fig_attention.png", "attention before touch",
                      plot_attention_overlay(e["rgb"], e["intrinsics"], e["extrinsic"], e["camera_points"],
-                                            e["weights"], e["object_position"], e.get("centroid"), e.get("peak"), title)))
+                                            e["weights"], e["object_position"], e.get("centroid"), e.get("peak"),
+                                            title)))
     if figs:
         md += ["## Figures", ""]
     for fname, caption, fig in figs:

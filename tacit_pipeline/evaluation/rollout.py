@@ -113,7 +113,8 @@ def _with_policy_steps(config: RolloutConfig, policy) -> RolloutConfig:
         steps = getattr(owner, "n_action_steps", None)
         if steps is not None:
             return dataclasses.replace(config, n_action_steps=int(steps))
-    raise ValueError("field 'n_action_steps': expected a number (RolloutConfig) or a policy that names its own, got neither")
+    raise ValueError("field 'n_action_steps': expected a number (RolloutConfig) or a policy that names its own, got "
+                     "neither")
 
 
 def tactile_now(frame: dict, config: RolloutConfig = RolloutConfig()) -> bool:
@@ -247,7 +248,8 @@ class AttentionRecorder:
             "extrinsic": np.asarray(calib["extrinsic"]), "camera_points": cloud[: self.n_camera, :3].copy(),
             "weights": _numpy(out["attention_weights"]).reshape(-1, self.n_camera)[0].copy(),
             "object_position": np.asarray(self.env.object_position(), dtype=np.float64),
-            "centroid": _numpy(out["attention_centroid"]).reshape(-1, 3)[0].copy() if "attention_centroid" in out else None,
+            "centroid": _numpy(out["attention_centroid"]).reshape(-1,
+                                                                  3)[0].copy() if "attention_centroid" in out else None,
             "peak": _numpy(out["attention_peak"]).reshape(-1, 3)[0].copy() if "attention_peak" in out else None,
             "time": float(frame["time"]), "step": int(step),
         }

@@ -59,7 +59,8 @@ def with_workspace(config: CloudConfig, workspace_min=None, workspace_max=None) 
     """``config`` with a concrete crop box: its own where set, else the episode's workspace
     box (both corners or neither), else the room box."""
     if (workspace_min is None) != (workspace_max is None):
-        raise ValueError("attributes 'workspace_min'/'workspace_max': expected both corners of the workspace box or neither")
+        raise ValueError("attributes 'workspace_min'/'workspace_max': expected both corners of the workspace box or "
+                         "neither")
     lo, hi = (ROOM_MIN, ROOM_MAX) if workspace_min is None else (workspace_min, workspace_max)
     lo = config.crop_min if config.crop_min is not None else lo
     hi = config.crop_max if config.crop_max is not None else hi
@@ -144,7 +145,8 @@ def _world_rays_cached(k_bytes: bytes, e_bytes: bytes, height: int, width: int) 
     return rays
 
 
-def cropped_world_points(depth: np.ndarray, depth_scale: float, K: np.ndarray, extrinsic: np.ndarray, box_min, box_max) -> np.ndarray:
+def cropped_world_points(depth: np.ndarray, depth_scale: float, K: np.ndarray, extrinsic: np.ndarray, box_min,
+                         box_max) -> np.ndarray:
     """``crop_box(transform_points(extrinsic, unproject_depth(depth, depth_scale, K)), ...)``
     fused in one pass (per-pixel world rays are cached per calibration); equal to that
     composition up to floating-point rounding. Points (N, 3) in row-major pixel order."""
@@ -152,7 +154,8 @@ def cropped_world_points(depth: np.ndarray, depth_scale: float, K: np.ndarray, e
     E = np.asarray(extrinsic, dtype=np.float64)
     if E.shape != (4, 4) or not np.all(np.isfinite(E)):
         raise ValueError(f"field 'camera/extrinsic': expected a finite (4, 4) matrix, got shape {E.shape}")
-    wr = _world_rays_cached(np.ascontiguousarray(K).tobytes(), np.ascontiguousarray(E).tobytes(), depth.shape[0], depth.shape[1])
+    wr = _world_rays_cached(np.ascontiguousarray(K).tobytes(), np.ascontiguousarray(E).tobytes(), depth.shape[0],
+                            depth.shape[1])
     flat = depth.ravel()
     idx = np.flatnonzero(flat)
     z = flat[idx].astype(np.float64) * float(depth_scale)
@@ -230,7 +233,8 @@ def _outlier_filter(points: np.ndarray, config: CloudConfig) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
-def _depth_windows_cached(k_bytes: bytes, e_bytes: bytes, height: int, width: int, scale: float, box: tuple) -> tuple[np.ndarray, np.ndarray]:
+def _depth_windows_cached(k_bytes: bytes, e_bytes: bytes, height: int, width: int, scale: float,
+                          box: tuple) -> tuple[np.ndarray, np.ndarray]:
     """Per-pixel depth-unit window [lo, hi] (uint16, each (H*W,)) outside which the pixel's
     world point cannot lie in the crop box. The ray-box interval is widened (1e-9 m over the
     ray slope, then one depth unit), so it is a superset: the exact box test still decides."""
@@ -264,7 +268,8 @@ def _depth_windows_cached(k_bytes: bytes, e_bytes: bytes, height: int, width: in
     return out_lo, out_hi
 
 
-def _episode_world_points(depth: np.ndarray, depth_scale: float, K: np.ndarray, E: np.ndarray, box_min, box_max) -> tuple[np.ndarray, np.ndarray]:
+def _episode_world_points(depth: np.ndarray, depth_scale: float, K: np.ndarray, E: np.ndarray, box_min,
+                          box_max) -> tuple[np.ndarray, np.ndarray]:
     """World points inside the crop box of every frame of ``depth`` (T, H, W) as rows x, y, z
     (3, N), frame-major and row-major pixel order within a frame, and the frame of each
     point (N,). Every coordinate is computed with the same floating-point operations as in
@@ -307,7 +312,8 @@ def _sorted_order(key: np.ndarray) -> np.ndarray:
     return order
 
 
-def _voxel_means_by_frame(xyz: np.ndarray, frame: np.ndarray, n_frames: int, voxel: float) -> tuple[np.ndarray, np.ndarray] | None:
+def _voxel_means_by_frame(xyz: np.ndarray, frame: np.ndarray, n_frames: int, voxel: float) -> tuple[np.ndarray,
+                                                                                                    np.ndarray] | None:
     """``voxel_filter`` of every frame's points (rows x, y, z (3, N), frame of each (N,)) at
     once: voxels (M, 3) frame-major, each frame's voxels in lexicographic index order, and
     voxels per frame (n_frames,). Each voxel mean is the same float64 sum (in point order)
@@ -385,7 +391,8 @@ def episode_clouds(
     """
     depth = np.asarray(depth)
     if depth.ndim != 3:
-        raise ValueError(f"{_where(episode_id, None)}field 'camera/depth': expected (T, H, W) images, got shape {depth.shape}")
+        raise ValueError(f"{_where(episode_id, None)}field 'camera/depth': expected (T, H, W) images, got shape "
+                         f"{depth.shape}")
     _, K = _check_camera(depth[0] if depth.shape[0] else np.zeros(depth.shape[1:]), depth_scale, K)
     E = np.asarray(extrinsic, dtype=np.float64)
     if E.shape != (4, 4) or not np.all(np.isfinite(E)):
@@ -416,7 +423,8 @@ def episode_clouds(
             joint = _voxel_means_by_frame(xyz, frame, block.shape[0], config.voxel_size)
             if joint is None:  # keys too wide for one int64: voxelise frame by frame
                 bounds = np.concatenate([[0], np.cumsum(per_frame)])
-                parts = [voxel_filter(xyz[:, bounds[t] : bounds[t + 1]].T, config.voxel_size) for t in range(block.shape[0])]
+                parts = [voxel_filter(xyz[:, bounds[t] : bounds[t + 1]].T,
+                                      config.voxel_size) for t in range(block.shape[0])]
                 joint = (np.concatenate(parts), np.asarray([q.shape[0] for q in parts], dtype=np.int64))
             clouds.append(joint[0])
             size_parts.append(joint[1])
@@ -431,7 +439,8 @@ def episode_clouds(
     picks += offsets[:T, None]
     return EpisodeClouds(
         label_points=label_points, label_sizes=sizes,
-        camera=np.take(label_points, picks[:, : config.n_camera], axis=0), dp3=np.take(label_points, picks[:, : config.n_dp3], axis=0),
+        camera=np.take(label_points, picks[:, : config.n_camera], axis=0),
+        dp3=np.take(label_points, picks[:, : config.n_dp3], axis=0),
     )
 
 

@@ -141,7 +141,8 @@ def detect_events(area: np.ndarray, valid: np.ndarray, config: EventConfig = Eve
     area = np.asarray(area, dtype=np.float64)
     valid = np.asarray(valid, dtype=bool)
     if area.shape != valid.shape or area.ndim != 1:
-        raise ValueError(f"detect_events: expected area and valid of equal shape (T,), got {area.shape} and {valid.shape}")
+        raise ValueError(f"detect_events: expected area and valid of equal shape (T,), got {area.shape} and "
+                         f"{valid.shape}")
     if config.off_threshold > config.theta_on:
         raise ValueError(f"field 'theta_off': expected <= theta_on ({config.theta_on}), got {config.off_threshold}")
     on = valid & (area >= config.theta_on)

@@ -50,7 +50,8 @@ class ObservationConfig:
     labels: LabelConfig = field(default_factory=LabelConfig)
 
 
-def with_calibration_workspace(config: ObservationConfig, calib: dict, episode_id: str | None = None) -> ObservationConfig:
+def with_calibration_workspace(config: ObservationConfig, calib: dict,
+                               episode_id: str | None = None) -> ObservationConfig:
     """``config`` with a concrete crop box: its own, else the calibration's workspace box
     (``workspace_min``/``workspace_max``, from the episode attributes or the simulator), else
     the room box (``clouds.with_workspace``)."""
@@ -95,9 +96,19 @@ def record_difference(stored: dict, given: dict, prefix: str = "") -> str | None
             diff = record_difference(a, b, f"{prefix}{key}.")
             if diff is not None:
                 return diff
-        elif json.dumps(a) != json.dumps(b):
+        elif not _same_value(a, b):
             return f"{prefix}{key}: stored {a}, given {b}"
     return None
+
+
+def _same_value(a, b) -> bool:
+    """Equal as JSON data, numbers compared by value (5 == 5.0), sequences element-wise."""
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b))
+    numbers = (int, float)
+    if isinstance(a, numbers) and isinstance(b, numbers) and not isinstance(a, bool) and not isinstance(b, bool):
+        return float(a) == float(b)
+    return a == b
 
 
 @dataclass
@@ -179,14 +190,17 @@ def check_calibration(calib: dict, episode_id: str | None = None) -> dict:
         out[key] = value
     s2f = np.asarray(calib["sensor_to_fingertip"], dtype=np.float64)
     if s2f.ndim != 3 or s2f.shape[0] == 0 or s2f.shape[1:] != (4, 4) or not np.all(np.isfinite(s2f)):
-        raise ValueError(f"{where}calibration 'sensor_to_fingertip': expected a finite (S, 4, 4) array, got shape {s2f.shape}")
+        raise ValueError(f"{where}calibration 'sensor_to_fingertip': expected a finite (S, 4, 4) array, got shape "
+                         f"{s2f.shape}")
     out["sensor_to_fingertip"] = s2f
     scale = float(calib["depth_scale"])
     if not np.isfinite(scale) or scale <= 0:
-        raise ValueError(f"{where}calibration 'depth_scale': expected a positive number of metres per unit, got {scale}")
+        raise ValueError(f"{where}calibration 'depth_scale': expected a positive number of metres per unit, "
+                         f"got {scale}")
     out["depth_scale"] = scale
     fidx = calib.get("fingertip_index")
-    out["fingertip_index"] = _default_fingertip_index(s2f.shape[0]) if fidx is None else np.asarray(fidx, dtype=np.int64)
+    out["fingertip_index"] = _default_fingertip_index(s2f.shape[0]) if fidx is None else np.asarray(fidx,
+                                                                                                    dtype=np.int64)
     return out
 
 
@@ -199,9 +213,11 @@ def observation_from_frame(frame: dict, calib: dict, config: ObservationConfig =
     for key in ("camera/depth", "tactile/force", "robot/fingertip_poses", "robot/state"):
         if key not in frame:
             raise ValueError(f"frame '{key}': missing")
-    _, camera, dp3 = frame_clouds(frame["camera/depth"], cal["depth_scale"], cal["intrinsics"], cal["extrinsic"], config.cloud)
+    _, camera, dp3 = frame_clouds(frame["camera/depth"], cal["depth_scale"], cal["intrinsics"], cal["extrinsic"],
+                                  config.cloud)
     taxels = tactile_world_points(
-        np.asarray(frame["robot/fingertip_poses"])[None], cal["sensor_to_fingertip"], cal["taxel_positions"], cal["fingertip_index"]
+        np.asarray(frame["robot/fingertip_poses"])[None], cal["sensor_to_fingertip"], cal["taxel_positions"],
+                                  cal["fingertip_index"]
     )[0]
     force = np.asarray(frame["tactile/force"]).reshape(taxels.shape[0] * taxels.shape[1])
     return {
@@ -218,17 +234,21 @@ def episode_labels(ep: fmt.Episode, config: ObservationConfig = ObservationConfi
     config = with_calibration_workspace(config, episode_calibration(ep), ep.episode_id)
     T = ep.n_frames
     if ep.depth.ndim != 3 or ep.depth.shape[0] != T:
-        raise ValueError(f"episode {ep.episode_id}: field 'camera/depth': expected ({T}, H, W), got shape {ep.depth.shape}")
+        raise ValueError(f"episode {ep.episode_id}: field 'camera/depth': expected ({T}, H, W), got shape "
+                         f"{ep.depth.shape}")
     S = cal["sensor_to_fingertip"].shape[0]
     if ep.tactile_depth.shape != (T, S) + tuple(fmt.TAXEL_GRID):
         raise ValueError(
-            f"episode {ep.episode_id}: field 'tactile/depth': expected {(T, S) + tuple(fmt.TAXEL_GRID)}, got {ep.tactile_depth.shape}"
+            f"episode {ep.episode_id}: field 'tactile/depth': expected {(T, S) + tuple(fmt.TAXEL_GRID)}, got "
+            f"{ep.tactile_depth.shape}"
         )
 
-    clouds = episode_clouds(ep.depth, cal["depth_scale"], cal["intrinsics"], cal["extrinsic"], config.cloud, ep.episode_id)
+    clouds = episode_clouds(ep.depth, cal["depth_scale"], cal["intrinsics"], cal["extrinsic"], config.cloud,
+                            ep.episode_id)
     label_clouds = clouds.label_clouds()
     camera, dp3 = clouds.camera, clouds.dp3
-    taxel_world = tactile_world_points(ep.fingertip_poses, cal["sensor_to_fingertip"], cal["taxel_positions"], cal["fingertip_index"])
+    taxel_world = tactile_world_points(ep.fingertip_poses, cal["sensor_to_fingertip"], cal["taxel_positions"],
+                                       cal["fingertip_index"])
     point_cloud = six_channel_cloud(camera, taxel_world.reshape(T, -1, 3), np.asarray(ep.tactile_force).reshape(T, -1))
 
     active = active_cells(ep.tactile_depth, config.contact.active_depth)
@@ -243,17 +263,20 @@ def episode_labels(ep: fmt.Episode, config: ObservationConfig = ObservationConfi
         area = filter_area(counts, config.events.median_window)
         events = detect_events(area, valid, config.events)
         m = np.asarray(
-            [onset_centroid(counts, centroids, valid, e, config.contact.onset_frames, config.contact.onset_percentile) for e in events],
+            [onset_centroid(counts, centroids, valid, e, config.contact.onset_frames,
+                            config.contact.onset_percentile) for e in events],
             dtype=np.float64,
         ).reshape(-1, 3)
-        index, lead = supervising_events(np.asarray([e.start for e in events], dtype=np.int64), T, config.labels.horizon)
+        index, lead = supervising_events(np.asarray([e.start for e in events], dtype=np.int64), T,
+                                         config.labels.horizon)
         tt = tacit_targets(index, lead, m, label_clouds, camera, config.labels)
         c_mask, c_target, c_index = contact_targets(events, m, camera, None, config.labels)
         for key, value in (
             ("valid", valid), ("counts", counts), ("area", area), ("selected", selected), ("centroids", centroids),
             ("events", events), ("onsets_m", m), ("index", index), ("lead", lead), ("kappa", tt.kappa),
             ("tacit_mask", tt.mask), ("tacit_target", tt.targets), ("aligned_peak", tt.aligned_peak),
-            ("low", tt.low_peak_count), ("contact_mask", c_mask), ("contact_target", c_target), ("contact_index", c_index),
+            ("low", tt.low_peak_count), ("contact_mask", c_mask), ("contact_target", c_target), ("contact_index",
+                                                                                                 c_index),
         ):
             per_hand[key].append(value)
 
@@ -274,7 +297,8 @@ def episode_labels(ep: fmt.Episode, config: ObservationConfig = ObservationConfi
     )
 
 
-def balance_contact_budget(labels: list[EpisodeLabels], config: ObservationConfig = ObservationConfig()) -> list[EpisodeLabels]:
+def balance_contact_budget(labels: list[EpisodeLabels],
+                           config: ObservationConfig = ObservationConfig()) -> list[EpisodeLabels]:
     """TACIT-contact budget over a training set (§IV-C), per hand: when the contact-interval
     frames of hand k over all episodes exceed TACIT's supervised count of hand k by more than
     the tolerance, keep exactly TACIT's count, drawn with ``config.labels.seed``. Returns new

@@ -100,7 +100,8 @@ def tacit_targets(
     camera_points = np.asarray(camera_points)
     if len(label_clouds) != T or camera_points.shape[0] != T:
         raise ValueError(
-            f"tacit_targets: expected {T} label clouds and camera frames, got {len(label_clouds)} and {camera_points.shape[0]}"
+            f"tacit_targets: expected {T} label clouds and camera frames, got {len(label_clouds)} and "
+            f"{camera_points.shape[0]}"
         )
     onset_centroids = np.asarray(onset_centroids, dtype=np.float64).reshape(-1, 3)
     kappa = np.zeros(T, dtype=np.float64)
@@ -113,7 +114,8 @@ def tacit_targets(
         targets[rows] = gaussian_target(camera_points[rows], onset_centroids[index[rows]][:, None, :], config.sigma)
     peak = targets.max(axis=1) if targets.shape[1] else np.zeros(T, dtype=np.float32)
     low = int(np.count_nonzero(mask & (peak < config.eta)))
-    return TacitTargets(kappa=kappa, mask=mask, targets=targets, aligned_peak=peak.astype(np.float64), low_peak_count=low)
+    return TacitTargets(kappa=kappa, mask=mask, targets=targets, aligned_peak=peak.astype(np.float64),
+                        low_peak_count=low)
 
 
 def budget_subsample(mask: np.ndarray, budget: int | None, tolerance: float, rng: np.random.Generator) -> np.ndarray:

@@ -94,7 +94,8 @@ def write_training_set(
     first = labels[0]
     for lb in labels:
         if lb.arms != first.arms or lb.camera_points.shape[1] != first.camera_points.shape[1]:
-            raise ValueError(f"episode {lb.episode_id}: expected arms {first.arms} and n_camera {first.camera_points.shape[1]}")
+            raise ValueError(f"episode {lb.episode_id}: expected arms {first.arms} and n_camera "
+                             f"{first.camera_points.shape[1]}")
     ends = np.cumsum([lb.n_frames for lb in labels]).astype(np.int64)
     sample = _episode_arrays(first, None if episodes is None else episodes[0])
     attrs = {
@@ -167,11 +168,13 @@ def write_labels_store(path: str | os.PathLike, labels: list[EpisodeLabels], chu
             g.attrs.update({"episode_id": lb.episode_id, "task": lb.task, "fps": float(lb.fps), "arms": int(lb.arms),
                             "n_frames": int(lb.n_frames)})
             for name in _LABEL_ARRAYS:
-                _put(g, name, np.asarray(getattr(lb, name)), 1 if name in _PER_HAND_TIME else (None if name == "low_peak_count" else 0), chunk_frames)
+                _put(g, name, np.asarray(getattr(lb, name)),
+                     1 if name in _PER_HAND_TIME else (None if name == "low_peak_count" else 0), chunk_frames)
             for arm in range(lb.arms):
                 ev = np.asarray([[e.start, e.stop] for e in lb.events[arm]], dtype=np.int64).reshape(-1, 2)
                 _put(g, f"events_h{arm}", ev, None, chunk_frames)
-                _put(g, f"onset_centroids_h{arm}", np.asarray(lb.onset_centroids[arm], dtype=np.float64).reshape(-1, 3), None, chunk_frames)
+                _put(g, f"onset_centroids_h{arm}", np.asarray(lb.onset_centroids[arm], dtype=np.float64).reshape(-1, 3),
+                     None, chunk_frames)
 
     return fmt.atomic_dir_write(Path(path), _write)
 
@@ -181,7 +184,8 @@ def read_labels_store(path: str | os.PathLike) -> list[EpisodeLabels]:
     root = zarr.open_group(str(path), mode="r")
     attrs = dict(root.attrs)
     if attrs.get("format") != LABELS_FORMAT:
-        raise ValueError(f"label store {path}: attribute 'format': expected {LABELS_FORMAT!r}, got {attrs.get('format')!r}")
+        raise ValueError(f"label store {path}: attribute 'format': expected {LABELS_FORMAT!r}, got "
+                         f"{attrs.get('format')!r}")
     out = []
     for eid in attrs["episode_ids"]:
         g = root[eid]

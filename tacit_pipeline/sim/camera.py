@@ -186,9 +186,11 @@ class RayCamera:
         self.config = config or CameraConfig()
         c = self.config
         if not 0.0 < c.min_range < c.max_range:
-            raise ValueError(f"camera: field min_range/max_range: expected 0 < min < max, got {c.min_range}, {c.max_range}")
+            raise ValueError(f"camera: field min_range/max_range: expected 0 < min < max, got {c.min_range}, "
+                             f"{c.max_range}")
         if c.depth_scale <= 0 or c.max_range / c.depth_scale > np.iinfo(np.uint16).max:
-            raise ValueError(f"camera: field depth_scale: expected > 0 with max_range/depth_scale <= 65535, got {c.depth_scale}")
+            raise ValueError("camera: field depth_scale: expected > 0 with max_range/depth_scale <= 65535, got "
+                             f"{c.depth_scale}")
         if not 0.0 <= c.edge_dropout <= 1.0:
             raise ValueError(f"camera: field edge_dropout: expected a probability, got {c.edge_dropout}")
         self.intrinsics = pinhole_intrinsics(c.width, c.height, c.hfov_deg)

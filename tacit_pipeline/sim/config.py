@@ -80,10 +80,12 @@ class ExpertConfig:
     peg_insert_depth: float = 0.035  # peg bottom below the fixture top when the hand opens
     peg_over_height: float = 0.04  # peg bottom above the fixture top before lowering
     ball_preshape: tuple[float, float, float, float] = (0.0, -0.30, 0.20, 0.18)  # reached during the descent
-    ball_close: tuple[float, float, float, float] = (0.0, -0.12, 0.38, 0.33)  # target (abd, mcp, pip, dip): just past contact
+    # target (abd, mcp, pip, dip): just past contact
+    ball_close: tuple[float, float, float, float] = (0.0, -0.12, 0.38, 0.33)
     ball_middle_close: tuple[float, float, float, float] = (0.0, -0.22, 0.30, 0.26)  # middle finger: a light touch
     peg_close: tuple[float, float, float, float] = (0.0, 0.75, 0.6, 0.5)
-    peg_middle_close: tuple[float, float, float, float] | None = (0.0, 0.5, 0.45, 0.4)  # lighter middle; None: as the others
+    # lighter middle; None: as the others
+    peg_middle_close: tuple[float, float, float, float] | None = (0.0, 0.5, 0.45, 0.4)
     thumb_scale: float = 1.0  # thumb flexion target relative to the fingers
     release_spread: float = 0.25  # abduction (rad) spreading index and ring apart when releasing
     release_mcp: float = -0.55  # MCP target when releasing (opens wider than the approach pose)

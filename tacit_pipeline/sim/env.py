@@ -51,12 +51,14 @@ class SimEnv:
         self.config = config or SimConfig()
         c = self.config
         if c.timestep <= 0 or c.substeps < 1:
-            raise ValueError(f"sim {task}: field timestep/substeps: expected > 0 and >= 1, got {c.timestep}, {c.substeps}")
+            raise ValueError(f"sim {task}: field timestep/substeps: expected > 0 and >= 1, got {c.timestep}, "
+                             f"{c.substeps}")
         self.model = build_model(task, c)
         self.data = mujoco.MjData(self.model)
         self.camera = RayCamera(self.model, dataclasses.replace(c.camera, noise=c.camera.noise and c.noise))
         tcfg = c.tactile if c.noise else dataclasses.replace(c.tactile, dropout_rate=0.0)
-        self.tactile = TactileSensor(self.model, pad_sites=list(PAD_SITES), tip_sites=list(SENSED_TIP_SITES), config=tcfg)
+        self.tactile = TactileSensor(self.model, pad_sites=list(PAD_SITES), tip_sites=list(SENSED_TIP_SITES),
+                                     config=tcfg)
         self.object_names = list(OBJECT_NAMES[task])
         self._qpos = joint_qpos_indices(self.model, JOINT_NAMES)
         self._dof = joint_dof_indices(self.model, JOINT_NAMES)

@@ -167,16 +167,19 @@ class ScriptedExpert:
         lift = grasp + np.array([0.0, 0.0, e.lift_height])
         goal_xy = target_xy(self.task, tc)
         phases = [
-            Phase("approach", self._dur(e.approach_time), pre, self._via(self.palm_start, pre, e.approach_arc), yaw_end=yaw),
+            Phase("approach", self._dur(e.approach_time), pre, self._via(self.palm_start, pre, e.approach_arc),
+                  yaw_end=yaw),
             Phase("pregrasp", self._dur(e.pregrasp_time), grasp, hand_end=self.preshape_hand),
-            Phase("close", self._dur(e.ball_close_time if self.task == "ball" else e.close_time), hand_end=self.closed_hand),
+            Phase("close", self._dur(e.ball_close_time if self.task == "ball" else e.close_time),
+                  hand_end=self.closed_hand),
             Phase("settle", e.settle_time),
             Phase("lift", self._dur(e.lift_time), lift),
         ]
         if self.task == "ball":
             over = np.array([goal_xy[0], goal_xy[1], e.basket_release_height])
             phases += [
-                Phase("transport", self._dur(e.transport_time), over, self._via(lift, over, e.transport_arc), yaw_end=0.0),
+                Phase("transport", self._dur(e.transport_time), over, self._via(lift, over, e.transport_arc),
+                      yaw_end=0.0),
                 Phase("release", self._dur(e.release_time), hand_end=self.release_hand),
                 Phase("retreat", self._dur(e.retreat_time), None),
                 Phase("hold", e.hold_time),
@@ -186,7 +189,8 @@ class ScriptedExpert:
             over = np.array([goal_xy[0], goal_xy[1], tc.fixture_height + e.peg_over_height])
             inserted = np.array([goal_xy[0], goal_xy[1], tc.fixture_height - e.peg_insert_depth])
             phases += [
-                Phase("transport", self._dur(e.transport_time), over, self._via(lift, over, e.transport_arc), yaw_end=0.0, track_object=True),
+                Phase("transport", self._dur(e.transport_time), over, self._via(lift, over, e.transport_arc),
+                      yaw_end=0.0, track_object=True),
                 Phase("lower", self._dur(e.lower_time), inserted, track_object=True),
                 Phase("release", self._dur(e.release_time), hand_end=self.release_hand),
                 Phase("retreat", self._dur(e.retreat_time), None),
@@ -227,7 +231,8 @@ class ScriptedExpert:
             s = min_jerk(self._t_phase / ph.duration)
             if ph.palm_end is not None:
                 end = ph.palm_end + (self._offset if ph.track_object else 0.0)
-                via = ph.via + (self._offset if ph.track_object else 0.0) if ph.via is not None else 0.5 * (self._start_palm + end)
+                via = (ph.via + (self._offset if ph.track_object else 0.0) if ph.via is not None
+                       else 0.5 * (self._start_palm + end))
                 self._palm_cmd = bezier(self._start_palm, via, end, s)
             if ph.hand_end is not None:
                 self._hand_cmd = self._start_hand + s * (ph.hand_end - self._start_hand)

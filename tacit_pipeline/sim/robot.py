@@ -131,7 +131,8 @@ def _finger_xml(name: str, x: float, y: float, z0: float, sensed: bool, cfg: Rob
     if sensed:
         gel_c = cfg.pad_offset - cfg.gel_recess - cfg.gel_thickness / 2
         pad = (
-            f'<site name="{name}_pad" pos="0 {-s * cfg.pad_offset:.6g} {cfg.pad_along:.6g}" xyaxes="{pad_xy}" size="0.003" group="3"/>'
+            f'<site name="{name}_pad" pos="0 {-s * cfg.pad_offset:.6g} {cfg.pad_along:.6g}" xyaxes="{pad_xy}" '
+            'size="0.003" group="3"/>'
             f'<geom name="{name}_gel" type="box" pos="0 {-s * gel_c:.6g} {cfg.pad_along:.6g}" xyaxes="{pad_xy}" '
             f'size="{cfg.gel_half[0]:.6g} {cfg.gel_half[1]:.6g} {cfg.gel_thickness / 2:.6g}" mass="0.005" {hand_col} '
             f'condim="{cfg.pad_condim}" friction="{fr}" solref="{_f(cfg.pad_solref)}" solimp="{_f(cfg.pad_solimp)}" '
@@ -139,7 +140,8 @@ def _finger_xml(name: str, x: float, y: float, z0: float, sensed: bool, cfg: Rob
         )
     else:
         pad = (
-            f'<geom name="{name}_tipgeom" type="sphere" pos="0 {-s * 0.003:.6g} {l3:.6g}" size="{r + 0.002:.6g}" mass="0.005" '
+            f'<geom name="{name}_tipgeom" type="sphere" pos="0 {-s * 0.003:.6g} {l3:.6g}" size="{r + 0.002:.6g}" '
+            'mass="0.005" '
             f'{hand_col} condim="4" friction="{fr}" rgba="0.3 0.3 0.3 1"/>'
         )
 
@@ -151,11 +153,14 @@ def _finger_xml(name: str, x: float, y: float, z0: float, sensed: bool, cfg: Rob
     return (
         f'<body name="{name}_prox" pos="{x:.6g} {y:.6g} {z0:.6g}" gravcomp="1">'
         + jnt("abd", "0 1 0", cfg.abd_range) + jnt("mcp", flex, cfg.mcp_range)
-        + f'<geom type="capsule" fromto="0 0 0 0 0 {l1:.6g}" size="{r:.6g}" mass="{cfg.link_mass:.6g}" {hand_col} friction="{fr}" rgba="0.2 0.2 0.2 1"/>'
+        + f'<geom type="capsule" fromto="0 0 0 0 0 {l1:.6g}" size="{r:.6g}" mass="{cfg.link_mass:.6g}" {hand_col} '
+          f'friction="{fr}" rgba="0.2 0.2 0.2 1"/>'
         + f'<body name="{name}_mid" pos="0 0 {l1:.6g}" gravcomp="1">' + jnt("pip", flex, cfg.pip_range)
-        + f'<geom type="capsule" fromto="0 0 0 0 0 {l2:.6g}" size="{r:.6g}" mass="{cfg.link_mass:.6g}" {hand_col} friction="{fr}" rgba="0.2 0.2 0.2 1"/>'
+        + f'<geom type="capsule" fromto="0 0 0 0 0 {l2:.6g}" size="{r:.6g}" mass="{cfg.link_mass:.6g}" {hand_col} '
+          f'friction="{fr}" rgba="0.2 0.2 0.2 1"/>'
         + f'<body name="{name}_dist" pos="0 0 {l2:.6g}" gravcomp="1">' + jnt("dip", flex, cfg.dip_range)
-        + f'<geom type="capsule" fromto="0 0 0 0 0 {l3:.6g}" size="{r * 0.95:.6g}" mass="{cfg.link_mass:.6g}" {hand_col} friction="{fr}" rgba="0.25 0.25 0.25 1"/>'
+        + f'<geom type="capsule" fromto="0 0 0 0 0 {l3:.6g}" size="{r * 0.95:.6g}" mass="{cfg.link_mass:.6g}" '
+          f'{hand_col} friction="{fr}" rgba="0.25 0.25 0.25 1"/>'
         + tip + pad + "</body></body></body>"
     )
 
@@ -173,7 +178,8 @@ def hand_xml(cfg: RobotConfig) -> str:
     ]
     return (
         f'<body name="palm_body" quat="{c:.6g} 0 0 {s:.6g}" gravcomp="1">'
-        f'<geom name="palm_geom" type="box" pos="0 0 {pz:.6g}" size="{px:.6g} {py:.6g} {pz:.6g}" mass="{cfg.palm_mass:.6g}" '
+        f'<geom name="palm_geom" type="box" pos="0 0 {pz:.6g}" size="{px:.6g} {py:.6g} {pz:.6g}" '
+        f'mass="{cfg.palm_mass:.6g}" '
         f'contype="2" conaffinity="1" group="1" rgba="0.15 0.15 0.15 1"/>'
         f'<site name="palm" pos="0 0 {z0:.6g}" size="0.005" group="3"/>'
         + "".join(fingers) + "</body>"
@@ -197,7 +203,8 @@ def arm_xml(cfg: RobotConfig, with_hand: bool = True) -> str:
                 out.append(hand_xml(cfg))
             else:  # the IK model: the palm site rigidly on the flange
                 c, s = np.cos(cfg.hand_mount_yaw / 2), np.sin(cfg.hand_mount_yaw / 2)
-                out.append(f'<body name="palm_body" quat="{c:.6g} 0 0 {s:.6g}"><site name="palm" pos="0 0 {2 * cfg.palm_half[2]:.6g}"/>'
+                out.append(f'<body name="palm_body" quat="{c:.6g} 0 0 {s:.6g}"><site name="palm" pos="0 0 '
+                           f'{2 * cfg.palm_half[2]:.6g}"/>'
                            '<geom type="sphere" size="0.01" mass="0.1" contype="0" conaffinity="0"/></body>')
             continue
         lo, hi = FR3_LIMITS[i]
@@ -206,7 +213,9 @@ def arm_xml(cfg: RobotConfig, with_hand: bool = True) -> str:
         nxt = _mdh_pos_quat(*rows[i + 1])[0]
         geom = 'contype="0" conaffinity="0" group="1" rgba="0.92 0.92 0.92 1"'
         if np.linalg.norm(nxt) > 1e-6:
-            out.append(f'<geom type="capsule" fromto="0 0 0 {_f(nxt)}" size="{cfg.arm_link_radius * (0.8 if i >= 4 else 1.0):.6g}" mass="{cfg.arm_link_mass:.6g}" {geom}/>')
+            out.append(f'<geom type="capsule" fromto="0 0 0 {_f(nxt)}" '
+                       f'size="{cfg.arm_link_radius * (0.8 if i >= 4 else 1.0):.6g}" mass="{cfg.arm_link_mass:.6g}" '
+                       f'{geom}/>')
         else:
             out.append(f'<geom type="sphere" size="{cfg.arm_link_radius:.6g}" mass="{cfg.arm_link_mass:.6g}" {geom}/>')
     return "".join(out) + "".join(reversed(close))
@@ -218,7 +227,8 @@ def actuators_xml(cfg: RobotConfig) -> str:
     for i, name in enumerate(ARM_JOINTS):
         kp, kv, tau = cfg.arm_kp[i], cfg.arm_kv[i], FR3_TORQUE[i]
         lo, hi = FR3_LIMITS[i]
-        out.append(f'<general name="a_{name}" joint="{name}" gainprm="{kp:.6g}" biastype="affine" biasprm="0 {-kp:.6g} {-kv:.6g}" '
+        out.append(f'<general name="a_{name}" joint="{name}" gainprm="{kp:.6g}" biastype="affine" biasprm="0 {-kp:.6g} '
+                   f'{-kv:.6g}" '
                    f'ctrlrange="{lo:.6g} {hi:.6g}" forcerange="{-tau:.6g} {tau:.6g}"/>')
     rngs = {"abd": cfg.abd_range, "mcp": cfg.mcp_range, "pip": cfg.pip_range, "dip": cfg.dip_range}
     for name in HAND_JOINTS:
@@ -239,7 +249,8 @@ def home_q(cfg: RobotConfig) -> np.ndarray:
 
 def ik_model(cfg: RobotConfig) -> mujoco.MjModel:
     """Arm-only model (palm site fixed on the flange) for mink IK of the palm pose."""
-    xml = f'<mujoco model="fr3_ik"><compiler angle="radian" autolimits="true"/><worldbody>{arm_xml(cfg, with_hand=False)}</worldbody></mujoco>'
+    xml = ('<mujoco model="fr3_ik"><compiler angle="radian" autolimits="true"/>'
+           f'<worldbody>{arm_xml(cfg, with_hand=False)}</worldbody></mujoco>')
     return mujoco.MjModel.from_xml_string(xml)
 
 

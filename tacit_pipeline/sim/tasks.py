@@ -113,7 +113,8 @@ def scene_xml(task: str, config: SimConfig) -> str:
     tx, ty = tc.table_center_xy
     table = _box("table", (tx, ty, -tc.table_half[2]), tc.table_half, "0.75 0.72 0.68 1")
     receptacle = basket_xml(tc) if task == "ball" else fixture_xml(tc)
-    floor = f'<geom name="floor" type="plane" size="3 3 0.1" pos="0 0 {tc.floor_z:.6g}" rgba="0.35 0.35 0.38 1" {STATIC}/>'
+    floor = (f'<geom name="floor" type="plane" size="3 3 0.1" pos="0 0 {tc.floor_z:.6g}" '
+             f'rgba="0.35 0.35 0.38 1" {STATIC}/>')
     return (
         f'<mujoco model="tacit_{task}"><compiler angle="radian" autolimits="true"/>'
         f'<option timestep="{config.timestep:.6g}" integrator="{config.integrator}" cone="{config.cone}" '
