@@ -260,3 +260,31 @@ def test_attention_recorder_keeps_one_pre_touch_frame():
     late = AttentionRecorder(env := RgbEnv(touch_step=65), n_camera=4, at_time=3.5)
     run_trial(env, WeightPolicy([0.5, 0, 0.05]), builder, 0, 1, META, RolloutConfig(horizon_s=5.0), on_step=late)
     assert late.example is None  # the touch at 3.25 s comes before the 3.5 s replanning frame
+
+
+def test_a_60_s_evaluation_keeps_frames_after_30_s_in_the_summary():
+    """The summary trims at the trial's own horizon (logged by the rollout), not at the paper's 30 s."""
+    cfg = RolloutConfig(horizon_s=60.0, stop_on_success=False)
+    df = run_trial(FakeEnv(), FakePolicy([0.5, 0, 0.05]), obs_builder, 0, seed=1, meta=META, config=cfg)
+    assert df["time"].max() == pytest.approx(60.0) and (df["horizon_s"] == 60.0).all()
+    s = ev.summarise_trials(df).iloc[0]
+    assert s["duration"] == pytest.approx(60.0) and s["n_steps"] == 1201
+    # a log without the column (older logs, other recorders) is trimmed at EvalConfig.horizon
+    s = ev.summarise_trials(df.drop(columns="horizon_s"), ev.EvalConfig(horizon=45.0)).iloc[0]
+    assert s["duration"] == pytest.approx(45.0) and s["n_steps"] == 901
+
+
+def test_rollout_executes_the_policy_s_own_action_steps():
+    class Every4(FakePolicy):
+        n_action_steps = 4
+
+    pol = Every4([0.5, 0, 0.05])
+    df = run_trial(FakeEnv(), pol, obs_builder, 0, seed=1, meta=META, config=RolloutConfig(horizon_s=2.0))
+    assert list(df.index[df["replan"]]) == list(range(0, 40, 4)) and pol.calls == 10
+    pol = Every4([0.5, 0, 0.05])  # an explicit number wins
+    df = run_trial(FakeEnv(), pol, obs_builder, 0, seed=1, meta=META,
+                   config=RolloutConfig(horizon_s=2.0, n_action_steps=5))
+    assert list(df.index[df["replan"]]) == list(range(0, 40, 5))
+    with pytest.raises(ValueError, match="field 'n_action_steps': expected a number"):
+        run_trial(FakeEnv(), lambda obs: {"action": np.zeros((1, 20, D), np.float32)}, obs_builder, 0, 1, META,
+                  RolloutConfig(horizon_s=1.0))
