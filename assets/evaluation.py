@@ -12,7 +12,7 @@ from tacit_pipeline.evaluation.rollout import RolloutConfig, write_parquet_atomi
 from tacit_pipeline.labels.coverage import label_coverage
 from tacit_pipeline.labels.training_set import read_labels_store
 
-from .labels import labels_path, observation_config
+from .labels import coverage_config, labels_path, observation_config
 from .plots import png_markdown
 from .raw import sim_config
 from .resources import TASKS, TacitSettings
@@ -80,7 +80,8 @@ def report_asset(task: str) -> dg.AssetsDefinition:
         files = sorted(base.glob("*/*.parquet"))
         logs = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True) if files else None
         context.log.info(f"{task}: report over {len(files)} rollout files")
-        coverage = {task: label_coverage(read_labels_store(labels_path(settings, task)))} \
+        coverage = {task: label_coverage(read_labels_store(labels_path(settings, task)),
+                                         coverage_config(settings, task))} \
             if labels_path(settings, task).exists() else None
         example = None
         for pol in ("tacit", "tacit_contact", "a2_5_attention_unsupervised"):

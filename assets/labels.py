@@ -7,7 +7,7 @@ import pandas as pd
 
 from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.episodes import format as fmt
-from tacit_pipeline.labels.coverage import label_coverage
+from tacit_pipeline.labels.coverage import CoverageConfig, label_coverage
 from tacit_pipeline.labels.observation import (
     ObservationConfig,
     balance_contact_budget,
@@ -37,6 +37,12 @@ def observation_config(settings: TacitSettings) -> ObservationConfig:
     crop = {} if settings.crop_min is None or settings.crop_max is None else \
         {"crop_min": tuple(settings.crop_min), "crop_max": tuple(settings.crop_max)}
     return replace(cfg, events=replace(cfg.events, theta_on=settings.theta_on), cloud=replace(cfg.cloud, **crop))
+
+
+def coverage_config(settings: TacitSettings, task: str) -> CoverageConfig:
+    """Coverage counts with the η the label store was built with (its recorded observation config)."""
+    record = read_observation_record(labels_path(settings, task))
+    return CoverageConfig() if record is None else CoverageConfig(eta=record["config"]["labels"]["eta"])
 
 
 def labels_path(settings: TacitSettings, task: str) -> Path:
@@ -80,7 +86,7 @@ def labels_asset(task: str) -> dg.AssetsDefinition:
         labels = balance_contact_budget(labels, cfg)
         write_labels_store(labels_path(settings, task), labels, observation=record)
         write_json_atomic(bad_episodes_path(settings, task), {"bad": bad})
-        cov = label_coverage(labels)
+        cov = label_coverage(labels, CoverageConfig(eta=cfg.labels.eta))
         # figures on the first episode with an event (else the first)
         lb = next((x for x in labels if x.n_events), labels[0])
         md = {
@@ -120,7 +126,7 @@ def coverage_asset(task: str) -> dg.AssetsDefinition:
               description="Label coverage as §IV-C reports it, for TACIT and TACIT-contact.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         labels = read_labels_store(labels_path(settings, task))
-        cov = label_coverage(labels)
+        cov = label_coverage(labels, coverage_config(settings, task))
         cov.insert(0, "task", task)
         out = settings.layout().label_coverage(task)
         atomic_write_bytes(out, cov.to_csv(index_label="variant").encode())

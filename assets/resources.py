@@ -23,7 +23,7 @@ class TacitSettings(dg.ConfigurableResource):
     simulated, and everything downstream is the same.
     """
 
-    root: str = os.environ.get("TACIT_DATA_ROOT", "data")
+    root: str = os.environ.get("TACIT_DATA_ROOT", DataLayout.root)
     n_demos: int = int(os.environ.get("TACIT_N_DEMOS", "10"))
     sim_seed: int = 0
     camera_width: int = int(os.environ.get("TACIT_CAMERA_WIDTH", "424"))

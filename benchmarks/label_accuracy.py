@@ -2,7 +2,9 @@
 the true object surface), with events per demonstration and the retained-frame percentage
 as §IV-C reports them (paper: ball 1.2 events and 30.2 %, peg 2.7 and 35.4 %).
 
-    python -m benchmarks.label_accuracy DATA_ROOT/ball/raw DATA_ROOT/peg/raw
+    python -m benchmarks.label_accuracy [DATA_ROOT/ball/raw DATA_ROOT/peg/raw]
+
+(no arguments: the raw directories of both tasks under ``TACIT_DATA_ROOT``, default ``data``)
 
 The true object pose (truth/objects) is read here, by the evaluator only; the label chain
 never sees it.
@@ -45,4 +47,9 @@ def run(roots) -> dict:
 
 
 if __name__ == "__main__":
-    run(sys.argv[1:])
+    import os
+
+    from tacit_pipeline.common.paths import DataLayout
+
+    layout = DataLayout(os.environ.get("TACIT_DATA_ROOT", DataLayout.root))
+    run(sys.argv[1:] or [layout.raw_dir(task) for task in ("ball", "peg")])

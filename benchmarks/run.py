@@ -19,10 +19,12 @@ def main(argv: list[str] | None = None) -> int:
     work = Path(tempfile.mkdtemp(prefix="tacit_bench_"))
     episodes: list[Path] = []
     if "sim" in which or "labels" in which:
+        from tacit_pipeline.common.paths import DataLayout
+
         from . import bench_sim
 
         for i, task in enumerate(("ball", "peg")):
-            r = bench_sim.run(task, seed=i, out=work / "raw")
+            r = bench_sim.run(task, seed=i, out=DataLayout(work).raw_dir(task))
             results[f"sim_{task}"] = r
             episodes.append(Path(r["path"]))
     if "labels" in which:

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from tacit_pipeline.common.protocol import PROTOCOL
+from tacit_pipeline.sim.config import TaskConfig
 
 AXES = ("x", "y", "z")
 TIP_COUNT = 3
@@ -37,7 +38,7 @@ class EvalConfig:
     reach_window: float = 12.0  # s, reach / fingertip-distance window (paper)
     horizon: float = PROTOCOL.horizon_s  # s, horizon of trial logs that do not record their own ``horizon_s``
     attention_window: float = 9.0  # s, attention-localisation window (paper)
-    success_hold: int = 10  # consecutive steps the endpoint criterion must hold (paper, sim)
+    success_hold: int = TaskConfig.success_hold_steps  # consecutive steps the endpoint criterion must hold (paper)
     moved_threshold: float = 0.020  # m, object counted as moved (ours; Table VI "peg moved")
     n_resamples: int = 10000  # cluster-bootstrap resamples (ours)
     confidence: float = 0.95  # bootstrap interval level (paper)
