@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import dagster as dg
 
+from .curves import CURVE_ASSETS
 from .evaluation import EVAL_ASSETS
 from .labels import LABEL_ASSETS, LABEL_CHECKS
 from .raw import RAW_ASSETS, RAW_CHECKS
@@ -10,7 +11,7 @@ from .resources import TacitSettings
 from .training import TRAINING_ASSETS
 
 defs = dg.Definitions(
-    assets=[*RAW_ASSETS, *LABEL_ASSETS, *TRAINING_ASSETS, *EVAL_ASSETS],
+    assets=[*RAW_ASSETS, *LABEL_ASSETS, *TRAINING_ASSETS, *EVAL_ASSETS, *CURVE_ASSETS],
     asset_checks=[*RAW_CHECKS, *LABEL_CHECKS],
     resources={"settings": TacitSettings()},
     # steps run one after another in the run's process: on a 2-core machine a subprocess per

@@ -87,7 +87,9 @@ def report_asset(task: str) -> dg.AssetsDefinition:
             if example is not None:
                 break
         out_dir = Path(settings.reports_dir) / task
-        res = render_report(logs, coverage, out_dir, attention_example=example)
+        from .curves import read_curves
+
+        res = render_report(logs, coverage, out_dir, attention_example=example, curves=read_curves(settings, task))
         md = {"rollout_files": len(files), "report": dg.MetadataValue.md(res["markdown"]),
               "path": dg.MetadataValue.path(str(out_dir / "report.md"))}
         for f in res["files"]:

@@ -10,7 +10,9 @@ from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.labels.coverage import label_coverage
 from tacit_pipeline.labels.plots import best_target_frame, plot_area_events, plot_target_overlay
 from tacit_pipeline.labels.observation import ObservationConfig, balance_contact_budget, episode_labels
-from tacit_pipeline.labels.training_set import read_labels_store, write_labels_store, write_training_set
+from tacit_pipeline.labels.training_set import (
+    read_labels_store, read_object_truth, write_labels_store, write_training_set,
+)
 
 from .plots import fig_png, png_markdown
 from .resources import TASKS, TacitSettings, write_json_atomic
@@ -127,7 +129,9 @@ def training_set_asset(task: str) -> dg.AssetsDefinition:
               description="Policy clouds, state, action, targets and masks in the DP3 replay-buffer layout.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         labels = read_labels_store(labels_path(settings, task))
-        path = write_training_set(training_set_path(settings, task), labels, meta={"source_labels": str(labels_path(settings, task))})
+        truth = read_object_truth(settings.raw_episode_paths(task), [lb.episode_id for lb in labels])
+        path = write_training_set(training_set_path(settings, task), labels,
+                                  meta={"source_labels": str(labels_path(settings, task))}, object_positions=truth)
         import zarr
 
         g = zarr.open_group(str(path), mode="r")

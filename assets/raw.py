@@ -17,7 +17,7 @@ from .resources import TASKS, TacitSettings, write_json_atomic
 def sim_config(settings: TacitSettings):
     from tacit_pipeline.sim.config import SimConfig
 
-    cfg = SimConfig()
+    cfg = SimConfig(start_arm_jitter=settings.start_arm_jitter)
     cfg.camera.width, cfg.camera.height = settings.camera_width, settings.camera_height
     return cfg
 

@@ -39,6 +39,13 @@ class TacitSettings(dg.ConfigurableResource):
     eval_trials_per_placement: int = int(os.environ.get("TACIT_EVAL_TRIALS", "2"))  # paper: two
     eval_horizon_s: float = float(os.environ.get("TACIT_EVAL_HORIZON_S", "30"))  # paper: 30 s
     reports_dir: str = os.environ.get("TACIT_REPORTS_DIR", "reports")
+    # start-pose variation of simulated resets (demonstrations and evaluation alike), SimConfig.start_arm_jitter
+    start_arm_jitter: float = float(os.environ.get("TACIT_START_JITTER", "0"))
+    # learning curves (issue 8): budgets of one training run, and the declared (smaller) trial design per snapshot
+    curve_budgets: list[int] = [int(b) for b in os.environ.get("TACIT_CURVE_BUDGETS", "1000,2000,4000").split(",")]
+    curve_sessions: int = int(os.environ.get("TACIT_CURVE_SESSIONS", "1"))  # evaluation sessions (seeds 0, 1, 42)
+    curve_trials_per_placement: int = int(os.environ.get("TACIT_CURVE_TRIALS", "2"))
+    curve_val_episodes: int = int(os.environ.get("TACIT_CURVE_VAL_EPISODES", "0"))  # demos held out of the curve run
     skip_bad_episodes: bool = False  # True: malformed episodes are skipped and listed by a failing check
 
     def task_dir(self, task: str) -> Path:

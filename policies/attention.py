@@ -79,12 +79,14 @@ class AttentionHead(nn.Module):
         self.g = nn.Linear(summary_dim, feature_dim)
         self.tau = float(tau)
 
-    def forward(self, points: torch.Tensor, visual_mask: torch.Tensor, n_camera: int) -> dict[str, torch.Tensor]:
+    def forward(self, points: torch.Tensor, visual_mask: torch.Tensor, n_camera: int,
+                oracle_xyz: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """points (B, N, 6) normalised cloud, visual_mask (B, N) bool.
 
         phi is evaluated on the first ``n_camera`` slots only (every later slot is tactile and
         masked by Eq. 7 anyway); returns logits/weights over the whole cloud (B, N), the
-        conditioning feature c (B, 16) and the summary terms.
+        conditioning feature c (B, 16) and the summary terms. ``oracle_xyz`` (B, 3), normalised
+        like the points, replaces the XYZ of p_bar before g (the oracle-conditioning diagnostic).
         """
         b, n, _ = points.shape
         raw_cam = self.phi(points[:, :n_camera]).squeeze(-1)
@@ -92,6 +94,8 @@ class AttentionHead(nn.Module):
         logits = masked_logits(raw, visual_mask)
         w = attention_weights(logits, self.tau)
         p_bar = pooled_feature(w, points)
+        if oracle_xyz is not None:
+            p_bar = torch.cat([oracle_xyz.to(p_bar.dtype), p_bar[:, 3:]], dim=-1)
         rho = peak_relevance(logits)
         entropy = scaled_entropy(logits, self.tau, visual_mask, n)
         c = self.g(torch.cat([p_bar, rho[:, None], entropy[:, None]], dim=-1))

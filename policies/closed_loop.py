@@ -59,11 +59,28 @@ def _configs(task: str, cfg: ClosedLoopConfig):
     return rc, cfg.observation or ObservationConfig()
 
 
+def observation_builder(observation_config, oracle: bool = False):
+    """``obs_builder(frame, calib)`` of the rollouts: ``observation_from_frame`` with the run's
+    observation config; for the oracle-conditioning diagnostic it adds the simulator's true
+    object position (``truth/objects`` row 0), which no other policy ever sees."""
+    from tacit_pipeline.labels.observation import observation_from_frame
+
+    base = functools.partial(observation_from_frame, config=observation_config)
+    if not oracle:
+        return base
+
+    def build(frame: dict, calib: dict) -> dict:
+        obs = base(frame, calib)
+        obs["object_position"] = np.asarray(frame["truth/objects"], dtype=np.float32)[0, :3]
+        return obs
+
+    return build
+
+
 def _run_session(args) -> tuple[pd.DataFrame, dict | None]:
-    checkpoint, task, meta, cfg, session_index = args
+    checkpoint, task, meta, cfg, session_index, queue = args
     import torch
 
-    from tacit_pipeline.labels.observation import observation_from_frame
     from tacit_pipeline.evaluation.rollout import AttentionRecorder, run_trials
     from tacit_pipeline.sim.env import SimEnv
 
@@ -81,25 +98,52 @@ def _run_session(args) -> tuple[pd.DataFrame, dict | None]:
     env = make_env()
     recorder = AttentionRecorder(env, n_camera=policy.config.n_camera, at_time=cfg.attention_at_s, config=rc) \
         if policy.config.use_attention and session_index == 0 else None
-    df = run_trials(lambda: env, policy.predict_action, functools.partial(observation_from_frame, config=oc),
-                    meta, rc, on_step=recorder)
     per_session = len(rc.placements) * rc.trials_per_placement
+
+    def trial_done(done: int, total: int, info: dict) -> None:
+        if queue is None:
+            return
+        from tacit_pipeline.evaluation.metrics import summarise_trials
+
+        row = summarise_trials(info["log"]).iloc[0]
+        queue.put({"session": session_index, "done": done, "total": total, "placement": info["placement"],
+                   "reach": bool(row["reach"]), "success": bool(info["success"]),
+                   "min_tip_distance_mm": float(1000 * row["min_tip_distance"]), "seconds": float(info["wall_s"])})
+
+    df = run_trials(lambda: env, policy.predict_action, observation_builder(oc, policy.config.oracle_object),
+                    meta, rc, on_step=recorder, progress=trial_done)
     df["session"] = session_index
     df["eval_seed"] = int(rc.session_seeds[0])
     df["trial"] = df["trial"] + session_index * per_session
     return df, (recorder.example if recorder is not None else None)
 
 
+class _Direct:
+    """A queue stand-in for in-process sessions: ``put`` hands the trial record straight on."""
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def put(self, item):
+        if self.fn is not None:
+            self.fn(item)
+
+
 def evaluate_checkpoint(checkpoint: str, task: str, meta: dict, config: ClosedLoopConfig = ClosedLoopConfig(),
-                        progress=None) -> tuple[pd.DataFrame, dict | None]:
+                        progress=None, on_trial=None) -> tuple[pd.DataFrame, dict | None]:
     """Trial logs of every session of the design (one row per step) and, for attention
     policies, one attention-before-touch example frame. ``progress(done, total)`` is called
-    per finished session."""
+    per finished session; ``on_trial(info)`` per finished trial (keys: session, placement,
+    success, seconds, reach inputs are in the log) -- from worker processes through a queue."""
+    import queue as queue_mod
+    import time
+
     rc, _ = _configs(task, config)
     meta = dict(meta, split=config.split, **config.extra_meta)
-    jobs = [(str(checkpoint), task, meta, config, s) for s in range(len(rc.session_seeds))]
     results = []
     if config.workers <= 1:
+        direct = _Direct(on_trial)
+        jobs = [(str(checkpoint), task, meta, config, s, direct) for s in range(len(rc.session_seeds))]
         for i, j in enumerate(jobs):
             results.append(_run_session(j))
             if progress:
@@ -110,11 +154,25 @@ def evaluate_checkpoint(checkpoint: str, task: str, meta: dict, config: ClosedLo
         old = {k: os.environ.get(k) for k in env}
         os.environ.update(env)
         try:
-            with ctx.Pool(min(config.workers, len(jobs))) as pool:
-                for i, r in enumerate(pool.imap(_run_session, jobs)):
-                    results.append(r)
-                    if progress:
-                        progress(i + 1, len(jobs))
+            with ctx.Manager() as manager, ctx.Pool(min(config.workers, len(rc.session_seeds))) as pool:
+                q = manager.Queue()
+                jobs = [(str(checkpoint), task, meta, config, s, q) for s in range(len(rc.session_seeds))]
+                pending = [pool.apply_async(_run_session, (j,)) for j in jobs]
+                done = 0
+                while done < len(pending) or not q.empty():
+                    try:
+                        item = q.get(timeout=0.5)
+                        if on_trial is not None:
+                            on_trial(item)
+                    except queue_mod.Empty:
+                        pass
+                    finished = sum(r.ready() for r in pending)
+                    if finished > done and progress:
+                        for k in range(done, finished):
+                            progress(k + 1, len(jobs))
+                    done = finished
+                    time.sleep(0.01 if done < len(pending) else 0)
+                results = [r.get() for r in pending]
         finally:
             for k, v in old.items():
                 if v is None:

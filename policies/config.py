@@ -12,7 +12,12 @@ import dataclasses
 from dataclasses import dataclass, field
 
 POLICY_NAMES = ("a1_dp3", "a2_vt_fusion", "a2_5_attention_unsupervised", "tacit", "tacit_contact")
+# Diagnostic variants (issue 8), not among the paper's five: never part of Table II-VI.
+DIAGNOSTIC_NAMES = ("tacit_oracle",)
+ALL_POLICY_NAMES = POLICY_NAMES + DIAGNOSTIC_NAMES
 PROFILES = ("paper", "cpu")
+OPTIMIZERS = ("adam", "adamw")
+LR_SCHEDULES = ("constant", "cosine")
 
 # What distinguishes the five policies (paper §IV-C, Table I).
 VARIANTS: dict[str, dict] = {
@@ -26,6 +31,10 @@ VARIANTS: dict[str, dict] = {
                   target_source="tacit"),
     "tacit_contact": dict(cloud_key="point_cloud", point_channels=6, use_attention=True, lambda_att=0.05,
                           target_source="contact"),
+    # TACIT's upper bound (issue 8): TACIT with the XYZ of the attention-pooled point p_bar replaced by
+    # the simulator's true object position (training and evaluation). Simulation only.
+    "tacit_oracle": dict(cloud_key="point_cloud", point_channels=6, use_attention=True, lambda_att=0.05,
+                         target_source="tacit", oracle_object=True),
 }
 
 
@@ -56,6 +65,7 @@ class PolicyConfig:
     attn_feature_dim: int = 16  # paper: g: 8 -> 16
     lambda_att: float = 0.05  # paper
     target_source: str = "tacit"  # "tacit" (pre-contact), "contact" (TACIT-contact), "none"
+    oracle_object: bool = False  # diagnostic: p_bar's XYZ := true object position (obs key "object_position")
     # --- horizon (paper §IV-C) ---
     n_obs_steps: int = 1
     horizon: int = 20
@@ -107,7 +117,9 @@ class PolicyConfig:
 
     def validate(self) -> "PolicyConfig":
         if self.name not in VARIANTS:
-            raise ValueError(f"policy config: name {self.name!r}: expected one of {POLICY_NAMES}")
+            raise ValueError(f"policy config: name {self.name!r}: expected one of {ALL_POLICY_NAMES}")
+        if self.oracle_object and not self.use_attention:
+            raise ValueError(f"policy config {self.name}: oracle_object: expected use_attention (it replaces p_bar)")
         if self.arms not in (1, 2):
             raise ValueError(f"policy config {self.name}: arms {self.arms}: expected 1 or 2")
         if self.cloud_key not in ("point_cloud", "dp3_point_cloud"):
@@ -131,9 +143,15 @@ class TrainConfig:
     profile: str = "cpu"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     batch_size: int = 16  # paper
+    optimizer: str = "adam"  # paper: Adam; "adamw" is DP3's / diffusion_policy's choice
     lr: float = 1e-4  # paper (Adam)
     betas: tuple[float, float] = (0.9, 0.999)  # torch Adam defaults (the paper names Adam only)
+    eps: float = 1e-8  # torch default (and DP3's)
     weight_decay: float = 0.0
+    lr_schedule: str = "constant"  # paper names none; DP3: "cosine" with warm-up
+    lr_warmup_steps: int = 0  # linear warm-up from 0 (DP3: 500)
+    lr_schedule_steps: int = 0  # cosine horizon in steps; 0: the profile's epochs x batches_per_epoch.
+    #   Never derived from max_steps, so extending a run's budget keeps its schedule (resume stays exact).
     epochs: int = 3000  # paper
     batches_per_epoch: int = 500  # paper
     use_ema: bool = True  # DP3 / diffusion_policy EMAModel
@@ -144,10 +162,37 @@ class TrainConfig:
     checkpoint_every: int = 5000  # steps; a killed run loses at most this many
     observe_every: int = 100  # steps per loss-history record / log call
     max_steps: int | None = None  # overrides epochs x batches_per_epoch when set
+    # --- training-only augmentation of the proprioceptive input (issue 8; off in both profiles) ---
+    state_noise_std: float = 0.0  # std of Gaussian noise added to agent_pos, in normalised units ([-1, 1] range)
+    state_dropout: float = 0.0  # probability that a sample's whole agent_pos is replaced by zeros (normalised)
+    # --- validation split and diagnostics during training (issue 8) ---
+    val_episodes: int = 0  # whole demonstrations held out of training (0: train on all)
+    val_every: int = 0  # steps between validation records (0: only at the end when val_episodes > 0)
+    val_windows: int = 64  # windows per split evaluated open loop (fixed, evenly spaced)
+    snapshot_steps: tuple[int, ...] = ()  # keep a loadable checkpoint copy at each of these steps
 
     @property
     def total_steps(self) -> int:
         return self.max_steps if self.max_steps is not None else self.epochs * self.batches_per_epoch
+
+    @property
+    def schedule_steps(self) -> int:
+        """Horizon of the LR schedule: ``lr_schedule_steps``, else the profile's nominal budget."""
+        return self.lr_schedule_steps or self.epochs * self.batches_per_epoch
+
+    def validate(self) -> "TrainConfig":
+        if self.optimizer not in OPTIMIZERS:
+            raise ValueError(f"train config: optimizer {self.optimizer!r}: expected one of {OPTIMIZERS}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"train config: lr_schedule {self.lr_schedule!r}: expected one of {LR_SCHEDULES}")
+        if not 0.0 <= self.state_dropout < 1.0 or self.state_noise_std < 0:
+            raise ValueError(f"train config: state_dropout {self.state_dropout} / state_noise_std "
+                             f"{self.state_noise_std}: expected dropout in [0, 1) and noise >= 0")
+        if self.val_episodes < 0 or self.val_every < 0 or self.val_windows < 1:
+            raise ValueError("train config: val_episodes / val_every: expected >= 0, val_windows >= 1")
+        if any(s < 1 for s in self.snapshot_steps):
+            raise ValueError(f"train config: snapshot_steps {self.snapshot_steps}: expected steps >= 1")
+        return self
 
 
 def _paper() -> TrainConfig:
@@ -161,6 +206,12 @@ def _cpu() -> TrainConfig:
         epochs=6,
         batches_per_epoch=250,  # 1500 steps x batch 16: ~5-10 minutes on two shared cores
         lr=1e-4 * 3,  # ours: the short budget needs a larger step than the paper's 1e-4
+        # where the paper is silent, DP3's training recipe (diffusion_policy's AdamW, cosine with warm-up)
+        optimizer="adamw",
+        betas=(0.95, 0.999),
+        weight_decay=1e-6,
+        lr_schedule="cosine",
+        lr_warmup_steps=500,
         checkpoint_every=250,
         observe_every=50,
     )
@@ -178,9 +229,10 @@ def profile_config(profile: str) -> TrainConfig:
 def policy_config(name: str, profile: str | PolicyConfig = "cpu", arms: int = 1) -> PolicyConfig:
     """Resolve policy ``name`` over a profile's architecture (a profile name or a ``PolicyConfig``)."""
     if name not in VARIANTS:
-        raise ValueError(f"policy {name!r}: expected one of {POLICY_NAMES}")
+        raise ValueError(f"policy {name!r}: expected one of {ALL_POLICY_NAMES}")
     base = profile_config(profile).policy if isinstance(profile, str) else profile
-    return dataclasses.replace(base, name=name, arms=int(arms), **VARIANTS[name]).validate()
+    variant = {"oracle_object": False, **VARIANTS[name]}
+    return dataclasses.replace(base, name=name, arms=int(arms), **variant).validate()
 
 
 def to_dict(cfg) -> dict:

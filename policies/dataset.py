@@ -58,6 +58,7 @@ class TrainingSet:
     attn_target: np.ndarray | None  # (T, arms, n_camera)
     attn_mask: np.ndarray | None  # (T, arms)
     attrs: dict
+    object_position: np.ndarray | None = None  # (T, 3) simulator truth, oracle diagnostic only
 
     @property
     def n_frames(self) -> int:
@@ -66,7 +67,8 @@ class TrainingSet:
     def fingerprint(self) -> str:
         """Hash of the arrays read, so a checkpoint is only resumed on the same data."""
         h = hashlib.sha256()
-        for a in (self.episode_ends, self.state, self.action, self.cloud, self.attn_target, self.attn_mask):
+        for a in (self.episode_ends, self.state, self.action, self.cloud, self.attn_target, self.attn_mask,
+                  self.object_position):
             if a is not None:
                 h.update(np.ascontiguousarray(a).tobytes())
         return h.hexdigest()[:16]
@@ -129,7 +131,16 @@ def load_training_set(path: str | Path, config: PolicyConfig) -> TrainingSet:
             raise ValueError(f"training set {name}: array 'data/{tkey}': expected shape {(T, arms, n_camera)}, got {target.shape}")
         if mask.shape != (T, arms):
             raise ValueError(f"training set {name}: array 'data/{mkey}': expected shape {(T, arms)}, got {mask.shape}")
-    return TrainingSet(str(path), arms, n_camera, ends, state, action, config.cloud_key, cloud, target, mask, attrs)
+    obj = None
+    if config.oracle_object:
+        try:
+            obj = np.asarray(root["data/object_position"][...], dtype=np.float32)
+        except KeyError:
+            raise ValueError(f"training set {name}: array 'data/object_position': missing (policy {config.name} "
+                             f"needs the simulator's object truth; recorded data has none)") from None
+        if obj.shape != (T, 3):
+            raise ValueError(f"training set {name}: array 'data/object_position': expected shape {(T, 3)}, got {obj.shape}")
+    return TrainingSet(str(path), arms, n_camera, ends, state, action, config.cloud_key, cloud, target, mask, attrs, obj)
 
 
 class BatchSampler:
@@ -178,4 +189,6 @@ class BatchSampler:
         if d.attn_target is not None:
             batch["attn_target"] = as_t(d.attn_target[obs_frame])
             batch["attn_mask"] = as_t(d.attn_mask[obs_frame], torch.bool)
+        if d.object_position is not None:
+            batch["obs"]["object_position"] = as_t(d.object_position[obs_frame])
         return batch

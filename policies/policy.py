@@ -87,9 +87,16 @@ class VisuotactileDiffusionPolicy(nn.Module):
         if c.cloud_key not in obs or "agent_pos" not in obs:
             raise ValueError(f"policy {c.name}: obs: expected keys {c.cloud_key!r} and 'agent_pos', got {sorted(obs)}")
         cloud, pos = self._tensor(obs[c.cloud_key]), self._tensor(obs["agent_pos"])
-        if cloud.ndim == 2 and pos.ndim == 1:
+        single = cloud.ndim == 2 and pos.ndim == 1
+        if single:
             cloud, pos = cloud[None], pos[None]
         out = {c.cloud_key: cloud, "agent_pos": pos}
+        if c.oracle_object:
+            if "object_position" not in obs:
+                raise ValueError(f"policy {c.name}: obs: expected key 'object_position' (oracle conditioning needs "
+                                 f"the true object position; simulator data only)")
+            obj = self._tensor(obs["object_position"])
+            out["object_position"] = obj[None] if single else obj
         self._check_obs(out)
         return out
 
@@ -101,6 +108,9 @@ class VisuotactileDiffusionPolicy(nn.Module):
                              f"got {tuple(cloud.shape)}")
         if tuple(pos.shape[1:]) != (c.state_dim,) or pos.shape[0] != cloud.shape[0]:
             raise ValueError(f"policy {c.name}: obs['agent_pos']: expected (B, {c.state_dim}), got {tuple(pos.shape)}")
+        if "object_position" in obs and tuple(obs["object_position"].shape) != (cloud.shape[0], 3):
+            raise ValueError(f"policy {c.name}: obs['object_position']: expected (B, 3), "
+                             f"got {tuple(obs['object_position'].shape)}")
 
     # ------------------------------------------------------------------ encoder
     def encode(self, obs: dict) -> tuple[torch.Tensor, list[dict[str, torch.Tensor]]]:
@@ -115,7 +125,10 @@ class VisuotactileDiffusionPolicy(nn.Module):
         if not c.use_attention:
             return z_obs, []
         visual = cloud[..., c.visual_mask_channel] > 0.5
-        heads = [head(points, visual, c.n_camera) for head in self.heads]
+        oracle = None
+        if c.oracle_object:  # issue 8 diagnostic: the true object position, normalised like the cloud's XYZ
+            oracle = self.normalizer.normalize(xyz_field, obs["object_position"])
+        heads = [head(points, visual, c.n_camera, oracle) for head in self.heads]
         return conditioning(z_obs, [h["feature"] for h in heads]), heads
 
     # ------------------------------------------------------------------ training
@@ -204,5 +217,6 @@ class VisuotactileDiffusionPolicy(nn.Module):
 
 
 def make_policy(name: str, profile: str | PolicyConfig = "cpu", arms: int = 1) -> VisuotactileDiffusionPolicy:
-    """Build policy ``name`` (a1_dp3, a2_vt_fusion, a2_5_attention_unsupervised, tacit, tacit_contact)."""
+    """Build policy ``name`` (a1_dp3, a2_vt_fusion, a2_5_attention_unsupervised, tacit, tacit_contact, or the
+    diagnostic tacit_oracle)."""
     return VisuotactileDiffusionPolicy(policy_config(name, profile, arms))

@@ -1,4 +1,6 @@
-"""Training loop of the five policies (paper §IV-C): Adam, EMA, atomic resumable checkpoints.
+"""Training loop of the five policies (paper §IV-C): Adam (or DP3's AdamW + cosine schedule), EMA,
+atomic resumable checkpoints, an optional validation split of whole demonstrations and snapshots
+at chosen step budgets (learning curves, issue 8).
 
 ``train`` is deterministic on CPU: the weights come from ``torch.manual_seed(seed)``, the
 minibatch of step k is a pure function of (seed, k) and so are its diffusion noise and
@@ -24,11 +26,15 @@ import numpy as np
 import torch
 
 from .config import TrainConfig, policy_config, policy_config_from_dict, profile_config, to_dict
-from .dataset import BatchSampler, load_training_set
+from .dataset import BatchSampler, TrainingSet, load_training_set, window_indices
 from .policy import VisuotactileDiffusionPolicy
 
 CHECKPOINT_NAME = "checkpoint.pt"
 CHECKPOINT_FORMAT = "tacit-policy-checkpoint-v1"
+SNAPSHOT_DIR = "snapshots"
+# TrainConfig fields that never change the weights of the steps both runs share: a checkpoint that
+# differs from the run only in these is resumed (extending max_steps continues the same run).
+RESUME_EXEMPT = ("max_steps", "checkpoint_every", "observe_every", "val_every", "val_windows", "snapshot_steps")
 
 
 @dataclass
@@ -44,6 +50,15 @@ class TrainResult:
     parameter_counts: dict = field(default_factory=dict)
     resumed_from_step: int = 0
     device: str = "cpu"
+    snapshots: dict = field(default_factory=dict)  # step -> checkpoint path of each kept snapshot
+
+
+def snapshot_paths(out_dir: str | os.PathLike) -> dict[int, str]:
+    """``{step: path}`` of the snapshots a run kept under ``<out_dir>/snapshots/``."""
+    d = Path(out_dir) / SNAPSHOT_DIR
+    if not d.is_dir():
+        return {}
+    return {int(p.stem[len("step"):]): str(p) for p in sorted(d.glob("step*.pt"))}
 
 
 def ema_decay(step: int, power: float, inv_gamma: float, lo: float, hi: float) -> float:
@@ -59,6 +74,86 @@ def ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> No
         pe.mul_(decay).add_(pm.detach(), alpha=1.0 - decay)
     for be, bm in zip(ema.buffers(), model.buffers()):
         be.copy_(bm)
+
+
+def lr_factor(step: int, schedule: str, warmup: int, horizon: int) -> float:
+    """Learning-rate multiplier at ``step``: linear warm-up over ``warmup`` steps, then constant or
+    half-cosine decay to 0 at ``horizon`` (diffusers' get_cosine_schedule_with_warmup, as DP3 trains;
+    clamped at 0 past the horizon). A pure function of the step, so a resumed run is exact."""
+    if warmup > 0 and step < warmup:
+        return float(step) / float(warmup)
+    if schedule == "constant":
+        return 1.0
+    progress = min(1.0, max(0.0, (step - warmup) / max(1, horizon - warmup)))
+    return 0.5 * (1.0 + float(np.cos(np.pi * progress)))
+
+
+def augment_state(agent_pos: torch.Tensor, stats: dict, noise_std: float, dropout: float,
+                  generator: torch.Generator) -> torch.Tensor:
+    """Training-only proprioception augmentation (issue 8): Gaussian noise of ``noise_std`` in the
+    normaliser's [-1, 1] units, and with probability ``dropout`` a sample's whole state replaced by
+    the mid-range value (0 after normalisation). Identity when both are 0."""
+    if noise_std <= 0 and dropout <= 0:
+        return agent_pos
+    lo = torch.as_tensor(stats["min"], dtype=agent_pos.dtype, device=agent_pos.device)
+    hi = torch.as_tensor(stats["max"], dtype=agent_pos.dtype, device=agent_pos.device)
+    half, mid = (hi - lo) / 2, (hi + lo) / 2
+    out = agent_pos
+    if noise_std > 0:
+        noise = torch.randn(agent_pos.shape, generator=generator, device=agent_pos.device, dtype=agent_pos.dtype)
+        out = out + noise * noise_std * half
+    if dropout > 0:
+        drop = torch.rand((agent_pos.shape[0], 1), generator=generator, device=agent_pos.device) < dropout
+        out = torch.where(drop, mid.expand_as(out), out)
+    return out
+
+
+def split_episodes(data: TrainingSet, val_episodes: int) -> tuple[TrainingSet, TrainingSet | None]:
+    """Hold out the last ``val_episodes`` whole demonstrations (store order) for validation.
+
+    Returns (train, val); val is None when ``val_episodes`` is 0. At least one episode must remain.
+    """
+    n = len(data.episode_ends)
+    if val_episodes <= 0:
+        return data, None
+    if val_episodes >= n:
+        raise ValueError(f"training set {Path(data.path).name}: setting 'val_episodes' {val_episodes}: "
+                         f"expected fewer than its {n} episodes")
+    cut = int(data.episode_ends[n - val_episodes - 1])
+
+    def part(lo: int, hi: int, ends: np.ndarray) -> TrainingSet:
+        sl = slice(lo, hi)
+        pick = lambda a: None if a is None else a[sl]  # noqa: E731
+        return dataclasses.replace(data, episode_ends=ends, state=data.state[sl], action=data.action[sl],
+                                   cloud=data.cloud[sl], attn_target=pick(data.attn_target),
+                                   attn_mask=pick(data.attn_mask), object_position=pick(data.object_position))
+
+    return (part(0, cut, data.episode_ends[: n - val_episodes]),
+            part(cut, data.n_frames, data.episode_ends[n - val_episodes:] - cut))
+
+
+@torch.no_grad()
+def open_loop_errors(policy: VisuotactileDiffusionPolicy, sampler: BatchSampler, n_windows: int, seed: int,
+                     device: torch.device) -> dict[str, float]:
+    """Diffusion loss and open-loop action error (radians) on ``n_windows`` fixed, evenly spaced windows.
+
+    ``first``: mean absolute joint error of the first predicted action against the recorded one;
+    ``chunk``: the same over the ``n_action_steps`` actions a rollout executes before replanning.
+    Noise and timesteps come from a generator seeded by ``seed`` alone, so records are comparable.
+    """
+    ids = np.unique(np.linspace(0, len(sampler) - 1, min(n_windows, len(sampler))).round().astype(np.int64))
+    batch = sampler.collate(ids, device)
+    was_training = policy.training
+    policy.eval()
+    gen = torch.Generator(device=device).manual_seed(int(seed))
+    diffusion = float(policy.compute_loss(batch, generator=gen)["diffusion"])
+    pred = policy.predict_action(batch["obs"], generator=gen)["action"]
+    err = (pred - batch["action"]).abs()
+    k = policy.config.n_action_steps
+    if was_training:
+        policy.train()
+    return {"diffusion": diffusion, "first_action_err": float(err[:, 0].mean()),
+            "chunk_err": float(err[:, :k].mean())}
 
 
 def resolve_device(device: str) -> torch.device:
@@ -102,7 +197,7 @@ def save_checkpoint_atomic(path: Path, payload: dict) -> None:
 def _identity(policy_name: str, cfg: TrainConfig, seed: int, fingerprint: str) -> dict:
     """What a checkpoint must match to be resumed: policy, seed, data and every knob that
     changes the weights (how often to checkpoint or to log does not)."""
-    knobs = {k: v for k, v in to_dict(cfg).items() if k not in ("checkpoint_every", "observe_every")}
+    knobs = {k: v for k, v in to_dict(cfg).items() if k not in RESUME_EXEMPT}
     return {"policy_name": policy_name, "train_config": knobs, "seed": int(seed), "data": fingerprint}
 
 
@@ -115,7 +210,7 @@ def train(policy_name: str, training_set_path: str | os.PathLike, out_dir: str |
     ``observe_every`` overrides its loss-history / log period. ``log`` receives one dict per
     record: step, total_steps, loss, diffusion, attention (when present), samples_per_second.
     """
-    cfg = copy.deepcopy(config) if config is not None else profile_config(profile)
+    cfg = (copy.deepcopy(config) if config is not None else profile_config(profile)).validate()
     if observe_every is not None:
         if observe_every < 1:
             raise ValueError(f"train {policy_name}: observe_every {observe_every}: expected >= 1")
@@ -140,20 +235,25 @@ def train(policy_name: str, training_set_path: str | os.PathLike, out_dir: str |
 
 def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg, seed: int,
            log: Callable[[dict], None] | None, dev: torch.device) -> TrainResult:
-    data = load_training_set(training_set_path, pcfg)
+    full = load_training_set(training_set_path, pcfg)
+    data, val_data = split_episodes(full, cfg.val_episodes)
     sampler = BatchSampler(data, pcfg, cfg.batch_size, seed)
-    identity = _identity(policy_name, cfg, seed, data.fingerprint())
+    val_sampler = BatchSampler(val_data, pcfg, cfg.batch_size, seed) if val_data is not None else None
+    identity = _identity(policy_name, cfg, seed, full.fingerprint())
     ckpt_path = Path(out_dir) / CHECKPOINT_NAME
 
     torch.manual_seed(seed)
     np.random.seed(seed % 2**32)
     random.seed(seed)
     policy = VisuotactileDiffusionPolicy(pcfg).to(dev)
-    policy.set_normalizer(data.fit_normalizer())
+    stats = data.fit_normalizer()
+    policy.set_normalizer(stats)
     ema = copy.deepcopy(policy) if cfg.use_ema else None
     if ema is not None:
         ema.requires_grad_(False)
-    opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
+    opt_cls = torch.optim.AdamW if cfg.optimizer == "adamw" else torch.optim.Adam
+    opt = opt_cls(policy.parameters(), lr=cfg.lr, betas=cfg.betas, eps=cfg.eps, weight_decay=cfg.weight_decay)
+    state_stats = stats["agent_pos"]
     step, history, acc = 0, [], {}
     resumed_from = 0
     if ckpt_path.exists():
@@ -169,8 +269,8 @@ def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg,
 
     total = cfg.total_steps
 
-    def checkpoint() -> None:
-        save_checkpoint_atomic(ckpt_path, {
+    def checkpoint(path: Path = ckpt_path) -> None:
+        save_checkpoint_atomic(path, {
             "format": CHECKPOINT_FORMAT, "identity": identity, "policy_config": to_dict(pcfg),
             "model": policy.state_dict(), "ema": ema.state_dict() if ema is not None else None,
             "optimizer": opt.state_dict(), "normalizer": policy.get_normalizer(), "rng": _rng_states(),
@@ -178,11 +278,26 @@ def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg,
             "parameter_counts": policy.parameter_counts(), "arms": pcfg.arms,
         })
 
+    def validation() -> dict:
+        """Validation and training-split open-loop figures of the current (EMA) weights."""
+        if val_sampler is None:
+            return {}
+        model = ema if ema is not None else policy
+        out = {f"val_{k}": v for k, v in open_loop_errors(model, val_sampler, cfg.val_windows, seed, dev).items()}
+        out.update({f"train_{k}": v for k, v in open_loop_errors(model, sampler, cfg.val_windows, seed, dev).items()
+                    if k != "diffusion"})
+        return out
+
     policy.train()
     t0 = time.perf_counter()
     for step_idx in range(step, total):
         batch = sampler.batch(step_idx, dev)
-        losses = policy.compute_loss(batch, generator=step_generator(seed, step_idx, dev))
+        gen = step_generator(seed, step_idx, dev)
+        batch["obs"]["agent_pos"] = augment_state(batch["obs"]["agent_pos"], state_stats, cfg.state_noise_std,
+                                                  cfg.state_dropout, gen)
+        for group in opt.param_groups:
+            group["lr"] = cfg.lr * lr_factor(step_idx, cfg.lr_schedule, cfg.lr_warmup_steps, cfg.schedule_steps)
+        losses = policy.compute_loss(batch, generator=gen)
         opt.zero_grad(set_to_none=True)
         losses["loss"].backward()
         opt.step()
@@ -195,11 +310,15 @@ def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg,
         record = None
         if step % cfg.observe_every == 0 or step == total:
             n = acc.pop("n")
-            record = {"step": step, **{k: v / n for k, v in acc.items()}}
+            record = {"step": step, "lr": opt.param_groups[0]["lr"], **{k: v / n for k, v in acc.items()}}
+            if val_sampler is not None and ((cfg.val_every and step % cfg.val_every == 0) or step == total):
+                record.update(validation())
             history.append(record)
             acc = {}
         if step % cfg.checkpoint_every == 0 or step == total:
             checkpoint()
+        if step in cfg.snapshot_steps:
+            checkpoint(Path(out_dir) / SNAPSHOT_DIR / f"step{step:07d}.pt")
         if record is not None and log is not None:
             elapsed = time.perf_counter() - t0
             log({**record, "total_steps": total,
@@ -209,6 +328,7 @@ def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg,
     return TrainResult(
         checkpoint_path=str(ckpt_path), policy_name=policy_name, profile=cfg.profile, seed=int(seed), steps=step,
         loss_history=history, samples_per_second=done * cfg.batch_size / wall if done and wall > 0 else 0.0,
+        snapshots=snapshot_paths(out_dir),
         wall_time_s=wall, parameter_counts=policy.parameter_counts(), resumed_from_step=resumed_from, device=str(dev))
 
 

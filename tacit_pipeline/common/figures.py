@@ -2,8 +2,18 @@
 attention-on-RGB overlay (paper Fig. 5), drawn with matplotlib (headless: Agg)."""
 from __future__ import annotations
 
+import io
+
 import matplotlib.pyplot as plt  # headless: matplotlib picks Agg; notebooks keep their backend
 import numpy as np
+
+
+def figure_png(fig, dpi: int = 100) -> bytes:
+    """PNG bytes of a matplotlib figure, which is then closed."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    return buf.getvalue()
 
 
 def project_points(points, intrinsics, extrinsic) -> tuple[np.ndarray, np.ndarray]:

@@ -46,6 +46,7 @@ POLICY_LABELS = {
     "a2_5_attention_unsupervised": "A2.5",
     "tacit_contact": "TACIT-contact",
     "tacit": "TACIT",
+    "tacit_oracle": "TACIT oracle (true object position)",
 }
 MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",
                   "reach": "reached", "moved": "moved", "success": "success"}
@@ -299,6 +300,61 @@ def table_coverage(coverage) -> pd.DataFrame:
                                                        "Demos covered", "Peak < η"])
 
 
+CURVE_COLUMNS = ("policy", "steps", "trials", "reach", "success", "min_tip_distance_mm")
+
+
+def table_learning_curves(curves: pd.DataFrame | None) -> pd.DataFrame:
+    """Issue 8: reach, success, median minimum fingertip distance, tracking slopes (95 % interval)
+    and the training / validation figures recorded at each snapshot, one row per policy and budget."""
+    if curves is None or curves.empty:
+        return pd.DataFrame(columns=list(CURVE_COLUMNS))
+    c = curves.sort_values(["policy", "steps"])
+    out = pd.DataFrame({"Policy": [_label(p) for p in c["policy"]], "Steps": c["steps"].astype(int),
+                        "Reach": [f"{r}/{n}" for r, n in zip(c["reach"], c["trials"])],
+                        "Success": [f"{s}/{n}" for s, n in zip(c["success"], c["trials"])],
+                        "Min tip distance (mm)": c["min_tip_distance_mm"].round(0)})
+    for axis in ("x", "y"):
+        if f"slope_{axis}" in c:
+            out[f"β {axis}"] = [f"{b:.2f} [{lo:.2f}, {hi:.2f}]" if np.isfinite(b) else MISSING for b, lo, hi in
+                                zip(c[f"slope_{axis}"], c[f"slope_{axis}_lo"], c[f"slope_{axis}_hi"])]
+    for key, label in (("diffusion", "Train diffusion loss"), ("val_diffusion", "Val diffusion loss"),
+                       ("train_first_action_err", "Train first-action error (rad)"),
+                       ("val_first_action_err", "Val first-action error (rad)")):
+        if key in c:
+            out[label] = c[key].round(4)
+    return out.reset_index(drop=True)
+
+
+def plot_learning_curves(curves: pd.DataFrame, title: str = "learning curves"):
+    """Issue 8 figure: reach and success (fraction of trials), median minimum fingertip distance and the
+    x / y tracking slopes (with intervals) against training steps, one line per policy."""
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), layout="constrained")
+    for name, g in curves.sort_values("steps").groupby("policy", sort=True):
+        s = g["steps"].to_numpy()
+        line, = axes[0].plot(s, g["reach"] / g["trials"], marker="o", label=f"{name} reach")
+        axes[0].plot(s, g["success"] / g["trials"], marker="x", ls="--", color=line.get_color(),
+                     label=f"{name} success")
+        axes[1].plot(s, g["min_tip_distance_mm"], marker="o", color=line.get_color(), label=name)
+        for axis, ls in (("x", "-"), ("y", ":")):
+            if f"slope_{axis}" in g:
+                axes[2].errorbar(s, g[f"slope_{axis}"], yerr=[g[f"slope_{axis}"] - g[f"slope_{axis}_lo"],
+                                                              g[f"slope_{axis}_hi"] - g[f"slope_{axis}"]],
+                                 marker="o", ls=ls, color=line.get_color(), capsize=3, label=f"{name} β{axis}")
+    axes[0].set_ylabel("fraction of trials")
+    axes[0].set_ylim(-0.02, 1.02)
+    axes[1].set_ylabel("median min fingertip distance (mm)")
+    axes[2].set_ylabel("tracking slope β")
+    axes[2].axhline(1.0, color="grey", lw=0.8)
+    axes[2].axhline(0.0, color="grey", lw=0.8)
+    for ax in axes:
+        ax.set_xlabel("training steps")
+        ax.legend(fontsize=6)
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+
+
 def markdown_table(df: pd.DataFrame) -> str:
     """A GitHub pipe table of ``df`` (index as the first column)."""
     head = [df.index.name or ""] + [str(c) for c in df.columns]
@@ -410,9 +466,11 @@ def _save_fig(fig, path: Path, dpi: int) -> Path:
 
 
 def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | os.PathLike = "reports",
-                  config: ReportConfig | None = None, attention_example: dict | None = None) -> dict:
+                  config: ReportConfig | None = None, attention_example: dict | None = None,
+                  curves: pd.DataFrame | None = None, notice: str | None = None) -> dict:
     """Render every table and figure into ``out_dir`` (Markdown ``report.md``, one CSV per
-    table, PNG figures) and return ``{"markdown": str, "files": [str]}``."""
+    table, PNG figures) and return ``{"markdown": str, "files": [str]}``. ``curves`` adds the
+    learning-curve table and figure; ``notice`` is printed under the title (e.g. a smoke-test label)."""
     cfg = config or ReportConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -438,7 +496,12 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
          table_attention(att, cfg)),
         ("table_coverage", "Label coverage", table_coverage(coverage)),
     ]
+    if curves is not None and not curves.empty:
+        tables.append(("table_learning_curves", "Learning curves: one training run per policy, snapshots evaluated "
+                       "closed loop", table_learning_curves(curves)))
     md = ["# TACIT: closed-loop results from our runs", ""]
+    if notice:
+        md += [f"> {notice}", ""]
     if has_log:
         n_trials = len(summary)
         md += [f"{n_trials} trials; primary seed {cfg.primary_seed}; '{MISSING}' marks a policy, seed or task not run.", ""]
@@ -460,6 +523,8 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         files.append(atomic_write_bytes(out / "trial_summary.csv", summary.to_csv(index=False).encode()))
     if coverage is not None and len(coverage_frame(coverage)):
         figs.append(("fig_coverage.png", "label coverage", plot_coverage(coverage)))
+    if curves is not None and not curves.empty:
+        figs.append(("fig_learning_curves.png", "learning curves", plot_learning_curves(curves)))
     if attention_example is not None:
         e = attention_example
         title = f"t = {float(e['time']):.1f} s" if "time" in e else None

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import inspect
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -244,7 +245,8 @@ def run_trials(env_factory: Callable, policy: Callable, obs_builder: Callable, m
     ``env_factory()`` builds one env per session (``reset`` re-initialises it per trial);
     the per-trial reset and noise seeds come from ``trial_seed(session_seed, placement
     index, rep)``. ``trial`` numbers trials 0..N-1 in run order. ``progress(done, total,
-    info)`` is called after each trial with ``info`` = trial keys and ``success``.
+    info)`` is called after each trial with ``info`` = trial keys, ``success``, ``wall_s`` (seconds
+    the trial took) and ``log`` (its trial log).
     """
     meta = dict(meta or {})
     total = len(config.session_seeds) * len(config.placements) * config.trials_per_placement
@@ -254,12 +256,14 @@ def run_trials(env_factory: Callable, policy: Callable, obs_builder: Callable, m
         for pi, placement in enumerate(config.placements):
             for rep in range(config.trials_per_placement):
                 m = dict(meta, trial=done, session=session, eval_seed=int(sseed))
+                t0 = time.perf_counter()
                 df = run_trial(env, policy, obs_builder, placement, trial_seed(sseed, pi, rep), m,
                                config, on_step=on_step)
                 logs.append(df)
                 done += 1
                 if progress is not None:
-                    progress(done, total, dict(m, placement=placement, success=bool(df["success"].iloc[0])))
+                    progress(done, total, dict(m, placement=placement, success=bool(df["success"].iloc[0]),
+                                               wall_s=time.perf_counter() - t0, log=df))
         close = getattr(env, "close", None)
         if callable(close):
             close()

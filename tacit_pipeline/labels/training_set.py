@@ -30,6 +30,9 @@ DATA_KEYS = (
     "point_cloud", "dp3_point_cloud", "state", "action",
     "tacit_target", "tacit_mask", "contact_target", "contact_mask",
 )
+# Simulator truth, written only when every episode carries it (source "sim"); read by nothing but the
+# oracle-conditioning diagnostic (policy tacit_oracle). Labels never use it (SPEC §2).
+TRUTH_KEY = "object_position"
 # EpisodeLabels array fields kept in the label store (events are stored per hand)
 _LABEL_ARRAYS = tuple(
     f.name for f in dataclasses.fields(EpisodeLabels)
@@ -75,13 +78,23 @@ def write_training_set(
     episodes: list[fmt.Episode] | None = None,
     meta: dict[str, Any] | None = None,
     chunk_frames: int = CHUNK_FRAMES,
+    object_positions: list[np.ndarray] | None = None,
 ) -> Path:
     """Write the replay-buffer training set (docs/INTERFACES.md) atomically; returns the path.
 
     ``episodes`` (same order as ``labels``) supply state and action when given (otherwise the
     copies in ``labels``). Apply ``observation.balance_contact_budget`` first for the
-    TACIT-contact budget. ``meta`` adds JSON root attributes.
+    TACIT-contact budget. ``meta`` adds JSON root attributes. ``object_positions`` (one (T, 3)
+    array per episode, simulator truth) adds ``data/object_position`` for the oracle diagnostic;
+    by default it comes from ``episodes`` when every one carries ``truth/objects``.
     """
+    if object_positions is None and episodes is not None and all(
+            e.objects is not None and len(e.objects) for e in episodes):
+        object_positions = [np.asarray(e.objects[:, 0, :3], dtype=np.float32) for e in episodes]
+    if object_positions is not None:
+        if len(object_positions) != len(labels) or any(
+                np.shape(o) != (lb.n_frames, 3) for o, lb in zip(object_positions, labels)):
+            raise ValueError("training set: field 'object_positions': expected one (T, 3) array per episode")
     if not labels:
         raise ValueError("training set: expected at least one episode's labels, got none")
     if episodes is not None and [e.episode_id for e in episodes] != [lb.episode_id for lb in labels]:
@@ -123,9 +136,27 @@ def write_training_set(
                     )
                 arrays[key][start : start + lb.n_frames] = values[key]
             start += lb.n_frames
+        if object_positions is not None:
+            truth = np.concatenate([np.asarray(o, dtype=np.float32) for o in object_positions])
+            _put(data, TRUTH_KEY, truth, 0, chunk_frames)
         _put(root.create_group("meta"), "episode_ends", ends, None, chunk_frames)
 
     return fmt.atomic_dir_write(Path(path), _write)
+
+
+def read_object_truth(episode_paths: list, episode_ids: list[str]) -> list[np.ndarray] | None:
+    """Row 0 of ``truth/objects`` (T, 3) of each episode in ``episode_ids`` order, read from the
+    raw episode stores (simulator truth, never a label input); None when any episode lacks it."""
+    by_id = {Path(p).name.removesuffix(".zarr"): Path(p) for p in episode_paths}
+    out = []
+    for eid in episode_ids:
+        if eid not in by_id:
+            return None
+        g = zarr.open_group(str(by_id[eid]), mode="r")
+        if "truth" not in g or "objects" not in g["truth"]:
+            return None
+        out.append(np.asarray(g["truth/objects"][:, 0, :3], dtype=np.float32))
+    return out
 
 
 def read_training_set(path: str | os.PathLike) -> dict[str, Any]:

@@ -100,6 +100,10 @@ class SimConfig:
     substeps: int = 25  # physics steps per control step: 0.002 * 25 = 0.05 s -> 20 Hz
     max_time: float = 30.0  # episode horizon (s), Paper §IV-D
     settle_time: float = 0.3  # physics time after reset before the first frame (objects come to rest)
+    # Start-pose variation (issue 8): each arm joint of the home pose is offset by U(-j, j) rad at reset,
+    # seeded by the reset seed, for demonstrations and evaluation alike. A teleoperated demonstration
+    # never starts from one exact pose; 0 keeps the identical home pose of every reset.
+    start_arm_jitter: float = 0.0
     integrator: str = "implicitfast"
     cone: str = "elliptic"
     impratio: float = 10.0

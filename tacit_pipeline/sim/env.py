@@ -24,6 +24,16 @@ from tacit_pipeline.sim.tasks import OBJECT_NAMES, build_model, check_task, endp
 RESET_CLEARANCE = 1e-4  # m the object starts above its resting height (settles during settle_time)
 
 
+def start_pose(config: SimConfig, rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The 23-D reset configuration: home with the hand open, each arm joint offset by
+    U(-start_arm_jitter, start_arm_jitter) rad (drawn only when the jitter is on), inside the
+    actuator limits ``lo``/``hi``."""
+    q = home_q(config.robot)
+    if config.start_arm_jitter > 0:
+        q[:7] = np.clip(q[:7] + rng.uniform(-config.start_arm_jitter, config.start_arm_jitter, 7), lo[:7], hi[:7])
+    return q
+
+
 class SimEnv:
     """One simulated task (``"ball"`` or ``"peg"``) in closed loop."""
 
@@ -106,7 +116,7 @@ class SimEnv:
         c = self.config
         rng = np.random.default_rng([int(seed), 0])
         mujoco.mj_resetData(self.model, self.data)
-        q = home_q(c.robot)
+        q = start_pose(c, np.random.default_rng([int(seed), 4]), self._ctrl_lo, self._ctrl_hi)
         self.data.qpos[self._qpos] = q
         self.data.ctrl[:] = q
         xy = jittered_xy(self.task, placement, rng, c.task)

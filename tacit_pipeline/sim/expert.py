@@ -286,5 +286,6 @@ def generate_demo(task: str, placement, seed: int, config: SimConfig | None = No
         action=np.stack(actions).astype(np.float32).reshape(-1, N_JOINTS),
         objects=_stack(frames, "truth/objects"),
         object_names=list(env.object_names),
-        attrs={"success": bool(env.success()), "seed": int(seed), "generator": "scripted_expert"},
+        attrs={"success": bool(env.success()), "seed": int(seed), "generator": "scripted_expert",
+               "start_arm_jitter": float(config.start_arm_jitter)},
     )

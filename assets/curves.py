@@ -1,0 +1,84 @@
+"""Learning curves (issue 8): one training run per policy, snapshots at each budget, each evaluated closed loop."""
+import dataclasses
+from pathlib import Path
+
+import dagster as dg
+import pandas as pd
+
+from policies.closed_loop import ClosedLoopConfig
+from policies.config import ALL_POLICY_NAMES, profile_config
+from policies.learning_curve import learning_curve
+from tacit_pipeline.common.figures import figure_png
+from tacit_pipeline.evaluation.report import plot_learning_curves, table_learning_curves
+from tacit_pipeline.evaluation.rollout import RolloutConfig
+
+from .labels import observation_config, training_set_path
+from .plots import png_markdown
+from .raw import sim_config
+from .resources import TASKS, TacitSettings
+
+CURVE_POLICIES = dg.StaticPartitionsDefinition(list(ALL_POLICY_NAMES))
+CURVE_SEED = 1  # the primary training seed (paper §IV-C)
+
+
+def curve_dir(settings: TacitSettings, task: str, policy: str) -> Path:
+    return settings.task_dir(task) / "curves" / settings.profile / policy
+
+
+def curve_rollout_config(settings: TacitSettings) -> RolloutConfig:
+    """The declared trial design of each snapshot (default: 5 placements x 2 trials x 1 session)."""
+    base = RolloutConfig()
+    return dataclasses.replace(base, horizon_s=settings.eval_horizon_s,
+                               session_seeds=base.session_seeds[: settings.curve_sessions],
+                               trials_per_placement=settings.curve_trials_per_placement)
+
+
+def read_curves(settings: TacitSettings, task: str) -> pd.DataFrame | None:
+    """Every learning-curve table of ``task`` that exists (one per policy), concatenated."""
+    files = sorted((settings.task_dir(task) / "curves" / settings.profile).glob("*/learning_curve.csv"))
+    return pd.concat([pd.read_csv(f) for f in files], ignore_index=True) if files else None
+
+
+def curves_asset(task: str) -> dg.AssetsDefinition:
+    @dg.asset(key=[task, "learning_curves"], deps=[dg.AssetKey([task, "training_set"])], group_name=task,
+              partitions_def=CURVE_POLICIES, kinds={"pytorch", "csv"},
+              description="Learning curve of one policy (training seed 1): one training run to the largest budget with "
+                          "a snapshot at each budget, every snapshot evaluated closed loop with the declared trial design.")
+    def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
+        policy = context.partition_key
+        out = curve_dir(settings, task, policy)
+        cfg = profile_config(settings.profile)
+        cfg = dataclasses.replace(cfg, val_episodes=settings.curve_val_episodes,
+                                  val_every=cfg.observe_every * 10 if settings.curve_val_episodes else 0)
+        rc = curve_rollout_config(settings)
+        cl = ClosedLoopConfig(workers=settings.eval_workers, rollout=rc, sim=sim_config(settings),
+                              observation=observation_config(settings))
+
+        def on_record(rec: dict) -> None:
+            figures = {k: round(float(v), 5) for k, v in rec.items()
+                       if k in ("loss", "diffusion", "attention", "val_diffusion", "val_first_action_err")}
+            context.log.info(f"{task}/{policy} curve: step {rec['step']}/{rec['total_steps']} {figures}")
+
+        def on_trial(info: dict) -> None:
+            context.log.info(f"{task}/{policy} curve trial {info['done']}/{info['total']} (session {info['session']}, "
+                             f"placement {info['placement']}): reach {info['reach']}, success {info['success']}, "
+                             f"min tip {info['min_tip_distance_mm']:.0f} mm, {info['seconds']:.0f} s")
+
+        curves = learning_curve(policy, training_set_path(settings, task), out, task, tuple(settings.curve_budgets),
+                                cfg, CURVE_SEED, cl, log=context.log.info, on_train_record=on_record, on_trial=on_trial)
+        csv = out / "learning_curve.csv"
+        from tacit_pipeline.common.atomic import atomic_write_bytes
+
+        atomic_write_bytes(csv, curves.to_csv(index=False).encode())
+        n = len(rc.session_seeds) * len(rc.placements) * rc.trials_per_placement
+        return dg.MaterializeResult(metadata={
+            "policy": policy, "budgets": ", ".join(map(str, settings.curve_budgets)), "trials_per_snapshot": n,
+            "table": dg.MetadataValue.md(table_learning_curves(curves).to_markdown(index=False)),
+            "plot": png_markdown(figure_png(plot_learning_curves(curves, f"{task} {policy}")), "learning curve"),
+            "path": dg.MetadataValue.path(str(csv)),
+        })
+
+    return _asset
+
+
+CURVE_ASSETS = [curves_asset(t) for t in TASKS]

@@ -1,0 +1,152 @@
+"""Learning curves (issue 8): train once, keep a snapshot at each step budget, evaluate each closed loop.
+
+``learning_curve`` trains ``policy_name`` to the largest budget with ``snapshot_steps`` set to
+every budget (one run: the snapshots are points along the same optimisation, so the LR schedule
+is the run's, not that of a separate shorter run), then evaluates each snapshot's EMA weights in
+the simulator with the declared trial design and returns one row per budget: reach, success,
+median minimum fingertip distance, tracking slopes with their bootstrap intervals, and the
+training / validation figures recorded nearest that step. Trial logs of every snapshot are
+written beside the checkpoint (``curve_step<N>.parquet``).
+
+CLI: ``python -m policies.learning_curve TRAINING_SET OUT_DIR --policy tacit --task ball
+--budgets 1500,4000,8000`` (the ``<task>/learning_curves`` asset runs the same function).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from .config import TrainConfig, profile_config
+
+CURVE_LOG = "curve_step{step:07d}.parquet"
+
+
+def history_at(history: list[dict], step: int) -> dict:
+    """The loss-history record at ``step`` or, failing that, the last one before it ({} if none)."""
+    before = [r for r in history if r["step"] <= step]
+    return dict(before[-1]) if before else {}
+
+
+def curve_row(policy_name: str, step: int, summary: pd.DataFrame, slopes: pd.DataFrame, record: dict) -> dict:
+    """One learning-curve row from a snapshot's per-trial summary and tracking slopes."""
+    row = {"policy": policy_name, "steps": int(step), "trials": int(len(summary)),
+           "reach": int(summary["reach"].sum()), "success": int(summary["success"].sum()),
+           "min_tip_distance_mm": float(1000 * summary["min_tip_distance"].median())}
+    for _, s in slopes.iterrows():
+        axis = s["axis"]
+        row.update({f"slope_{axis}": float(s["beta"]), f"slope_{axis}_lo": float(s["ci_low"]),
+                    f"slope_{axis}_hi": float(s["ci_high"])})
+    for key in ("loss", "diffusion", "attention", "val_diffusion", "val_first_action_err", "val_chunk_err",
+                "train_first_action_err", "train_chunk_err"):
+        if key in record:
+            row[key] = float(record[key])
+    return row
+
+
+def learning_curve(policy_name: str, training_set_path, out_dir, task: str, budgets: tuple[int, ...],
+                   train_config: TrainConfig, seed: int, closed_loop_config, log: Callable[[str], None] = print,
+                   on_train_record: Callable[[dict], None] | None = None, on_trial: Callable[[dict], None] | None = None,
+                   device: str = "auto") -> pd.DataFrame:
+    """Train once to ``max(budgets)`` with a snapshot at every budget, evaluate every snapshot.
+
+    ``closed_loop_config`` is a ``ClosedLoopConfig`` (its rollout config declares the trial
+    design); ``on_train_record`` receives the training loop's records, ``on_trial`` each
+    finished trial. Returns the curve table (one row per budget, ascending).
+    """
+    from tacit_pipeline.evaluation.metrics import summarise_trials, tracking_slopes
+    from tacit_pipeline.evaluation.rollout import write_parquet_atomic
+
+    from .closed_loop import evaluate_checkpoint
+    from .train import train
+
+    budgets = tuple(sorted({int(b) for b in budgets}))
+    if not budgets or budgets[0] < 1:
+        raise ValueError(f"learning curve {policy_name}: setting 'budgets' {budgets}: expected steps >= 1")
+    # one schedule for the whole run: its horizon is the largest budget unless the config fixes one
+    cfg = dataclasses.replace(train_config, max_steps=budgets[-1], snapshot_steps=budgets,
+                              lr_schedule_steps=train_config.lr_schedule_steps or budgets[-1])
+    result = train(policy_name, training_set_path, out_dir, profile=cfg.profile, seed=seed, log=on_train_record,
+                   device=device, config=cfg)
+    missing = [b for b in budgets if b not in result.snapshots]
+    if missing:
+        raise RuntimeError(f"learning curve {policy_name}: snapshots {missing}: missing under {out_dir}/snapshots")
+    rows = []
+    for step in budgets:
+        log(f"{task}/{policy_name}: evaluating the step-{step} snapshot")
+        logs, _ = evaluate_checkpoint(result.snapshots[step], task,
+                                      dict(task=task, policy=policy_name, seed=seed, steps=step),
+                                      closed_loop_config, on_trial=on_trial)
+        write_parquet_atomic(logs, Path(out_dir) / CURVE_LOG.format(step=step))
+        summary = summarise_trials(logs)
+        slopes = tracking_slopes(summary)
+        row = curve_row(policy_name, step, summary, slopes, history_at(result.loss_history, step))
+        log(f"{task}/{policy_name} step {step}: reach {row['reach']}/{row['trials']}, success "
+            f"{row['success']}/{row['trials']}, median min tip distance {row['min_tip_distance_mm']:.0f} mm")
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from tacit_pipeline.evaluation.rollout import RolloutConfig
+
+    from .closed_loop import ClosedLoopConfig
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("training_set")
+    ap.add_argument("out_dir")
+    ap.add_argument("--policy", default="tacit")
+    ap.add_argument("--task", default="ball")
+    ap.add_argument("--budgets", default="1500,4000,8000")
+    ap.add_argument("--profile", default="cpu")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--sessions", type=int, default=1, help="evaluation sessions (seeds 0, 1, 42 in order)")
+    ap.add_argument("--trials", type=int, default=2, help="trials per placement and session")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--val-episodes", type=int, default=0)
+    ap.add_argument("--camera", default="424x240", help="simulated camera WxH (as the demonstrations)")
+    ap.add_argument("--start-jitter", type=float, default=0.0, help="SimConfig.start_arm_jitter (as the demonstrations)")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override a TrainConfig field (e.g. --set state_noise_std=0.05)")
+    args = ap.parse_args(argv)
+    cfg = profile_config(args.profile)
+    overrides = {"val_episodes": args.val_episodes}
+    for item in args.set:
+        k, _, v = item.partition("=")
+        field_type = type(getattr(cfg, k))
+        overrides[k] = field_type(v) if field_type is not bool else v.lower() in ("1", "true", "yes")
+    cfg = dataclasses.replace(cfg, val_every=cfg.observe_every * 10, **overrides)
+    base = RolloutConfig()
+    rc = dataclasses.replace(base, session_seeds=base.session_seeds[: args.sessions], trials_per_placement=args.trials)
+    from tacit_pipeline.sim.config import SimConfig
+
+    sim = SimConfig(start_arm_jitter=args.start_jitter)
+    sim.camera.width, sim.camera.height = (int(v) for v in args.camera.split("x"))
+    cl = ClosedLoopConfig(workers=args.workers, rollout=rc, sim=sim)
+
+    def record(rec: dict) -> None:
+        keys = ("loss", "val_diffusion", "val_first_action_err", "train_first_action_err")
+        print(f"step {rec['step']}/{rec['total_steps']} " + " ".join(f"{k} {rec[k]:.4f}" for k in keys if k in rec),
+              flush=True)
+
+    def trial(info: dict) -> None:
+        print(f"  trial {info['done']}/{info['total']} session {info['session']} placement {info['placement']}: "
+              f"reach {info['reach']} success {info['success']} tip {info['min_tip_distance_mm']:.0f} mm "
+              f"({info['seconds']:.0f} s)", flush=True)
+
+    curves = learning_curve(args.policy, args.training_set, args.out_dir, args.task,
+                            tuple(int(b) for b in args.budgets.split(",")), cfg, args.seed, cl,
+                            on_train_record=record, on_trial=trial)
+    out = Path(args.out_dir) / "learning_curve.csv"
+    curves.to_csv(out, index=False)
+    print(curves.to_string(index=False))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
