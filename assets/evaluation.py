@@ -46,9 +46,15 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
             raise FileNotFoundError(f"task {task}: checkpoint {ckpt} missing: materialise {task}/policy [{policy}|{seed}] first")
         cfg = ClosedLoopConfig(split=split, workers=settings.eval_workers, rollout=rollout_config(settings),
                                sim=sim_config(settings), observation=observation_config(settings))
+        def on_trial(info: dict) -> None:
+            context.log.info(f"{task}/{policy}/seed{seed} {split}: trial {info['done']}/{info['total']} of session "
+                             f"{info['session']} (placement {info['placement']}): reach {info['reach']}, success "
+                             f"{info['success']}, min tip {info['min_tip_distance_mm']:.0f} mm, {info['seconds']:.0f} s")
+
         logs, example = evaluate_checkpoint(
             str(ckpt), task, dict(task=task, policy=policy, seed=seed), cfg,
-            progress=lambda d, n: context.log.info(f"{task}/{policy}/seed{seed} {split}: session {d}/{n} done"))
+            progress=lambda d, n: context.log.info(f"{task}/{policy}/seed{seed} {split}: session {d}/{n} done"),
+            on_trial=on_trial)
         out = rollout_path(settings, task, split, policy, seed)
         write_parquet_atomic(logs, out)
         example_to_npz(example, out.with_suffix(".attention.npz"))
