@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 export DAGSTER_HOME ?= $(CURDIR)/.dagster_home
 export MPLBACKEND := Agg
 
-.PHONY: env run test bench validate dev reproduce clean
+.PHONY: env run test bench validate dev reproduce curves clean
 
 env: $(STAMP)
 
@@ -32,6 +32,10 @@ run: env $(DAGSTER_HOME)/dagster.yaml
 # the full study: both tasks, five policies, three training seeds (see README for its time)
 reproduce: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan reproduce
+
+# learning curves of A1, A2, TACIT and the oracle on ball (issue 8; see README for its time)
+curves: env $(DAGSTER_HOME)/dagster.yaml
+	$(BIN)/python -m assets.run_all --plan curves
 
 test: env
 	$(BIN)/python -m pytest -q

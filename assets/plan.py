@@ -12,6 +12,8 @@ from .resources import TASKS
 from .training import SEEDS
 
 DEFAULT_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit")  # seed 1 of A1, A2 and TACIT on ball (issue #4)
+CURVE_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit", "tacit_oracle")  # learning curves on ball (issue #8)
+PLANS = ("default", "reproduce", "curves")
 
 Step = tuple[str, "str | None"]
 
@@ -24,10 +26,13 @@ def stages(name: str = "default") -> list[list[Step]]:
     if name == "default":
         out.append([("ball/policy,ball/rollouts", f"{p}|1") for p in DEFAULT_POLICIES])
         out.append([("ball/report", None)])
+    elif name == "curves":
+        out.append([("ball/learning_curves", p) for p in CURVE_POLICIES])
+        out.append([("ball/report", None)])
     elif name == "reproduce":
         out.append([(f"{t}/policy,{t}/rollouts,{t}/heldout_rollouts", f"{p}|{s}")
                     for t in TASKS for p in POLICY_NAMES for s in SEEDS])
         out.append([(f"{t}/report", None) for t in TASKS])
     else:
-        raise ValueError(f"plan {name!r}: expected 'default' or 'reproduce'")
+        raise ValueError(f"plan {name!r}: expected one of {PLANS}")
     return out

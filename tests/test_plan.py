@@ -5,6 +5,7 @@ import pytest
 
 from assets.definitions import defs
 from assets.plan import stages
+from assets.curves import CURVE_POLICIES
 from assets.training import POLICY_PARTITIONS
 
 
@@ -12,10 +13,10 @@ def _keys() -> set[str]:
     return {"/".join(k.path) for k in defs.resolve_asset_graph().get_all_asset_keys()}
 
 
-@pytest.mark.parametrize("plan", ["default", "reproduce"])
+@pytest.mark.parametrize("plan", ["default", "reproduce", "curves"])
 def test_plan_selects_existing_assets_and_partitions(plan):
     keys = _keys()
-    partitions = set(POLICY_PARTITIONS.get_partition_keys())
+    partitions = set(POLICY_PARTITIONS.get_partition_keys()) | set(CURVE_POLICIES.get_partition_keys())
     for stage in stages(plan):
         for selection, partition in stage:
             assert set(selection.split(",")) <= keys, selection
@@ -33,3 +34,9 @@ def test_reproduce_plan_covers_both_tasks_five_policies_three_seeds():
     steps = [s for stage in stages("reproduce") for s in stage if s[1]]
     assert len(steps) == 2 * 5 * 3
     assert all("heldout_rollouts" in sel for sel, _ in steps)
+
+
+def test_curves_plan_trains_a1_a2_tacit_and_the_oracle_on_ball():
+    plan = stages("curves")
+    assert plan[2] == [("ball/learning_curves", p) for p in ("a1_dp3", "a2_vt_fusion", "tacit", "tacit_oracle")]
+    assert plan[-1] == [("ball/report", None)]
