@@ -25,7 +25,8 @@ def env(tmp_path_factory):
     (home / "dagster.yaml").write_text("telemetry:\n  enabled: false\n")
     e = dict(os.environ, DAGSTER_HOME=str(home), TACIT_DATA_ROOT=str(base / "data"), TACIT_N_DEMOS="2",
              TACIT_REPORTS_DIR=str(base / "reports"), TACIT_TRAIN_MAX_STEPS="4", TACIT_EVAL_SESSIONS="1",
-             TACIT_EVAL_TRIALS="1", TACIT_EVAL_HORIZON_S="1.5", TACIT_EVAL_WORKERS="1", OMP_NUM_THREADS="1")
+             TACIT_EVAL_TRIALS="1", TACIT_EVAL_HORIZON_S="1.5", TACIT_EVAL_WORKERS="1", OMP_NUM_THREADS="1",
+             TACIT_CURVE_BUDGETS="2,4", TACIT_CURVE_TRIALS="1", TACIT_CURVE_SESSIONS="1")
     return e
 
 
@@ -80,13 +81,21 @@ def test_notebook_reuses_label_assets(labelled, env):
 def test_train_rollout_report(labelled, env):
     out = materialize(env, "ball/policy,ball/rollouts", "tacit|1")
     assert "RUN_SUCCESS" in out
+    for k in range(1, 6):  # every finished trial is logged (5 placements x 1 trial x 1 session)
+        assert f"trial {k}/5 of session 0" in out
     ckpt = labelled / "policies" / "cpu" / "tacit" / "seed1" / "checkpoint.pt"
     assert ckpt.exists()
     logs = pd.read_parquet(labelled / "rollouts" / "cpu" / "primary" / "tacit_seed1.parquet")
     assert sorted(logs.placement.unique()) == [0, 1, 2, 3, 4]
     assert logs.groupby("trial").time.max().max() <= 1.5 + 1e-6
     assert np.isfinite(logs.loc[logs.replan, "attn_peak_x"]).all()
+    out = materialize(env, "ball/learning_curves", "tacit_oracle")  # oracle: truth reaches training and rollouts
+    assert "RUN_SUCCESS" in out and "curve trial 5/5" in out
+    curve = pd.read_csv(labelled / "curves" / "cpu" / "tacit_oracle" / "learning_curve.csv")
+    assert list(curve.steps) == [2, 4] and list(curve.trials) == [5, 5]
+    assert (curve.reach <= curve.trials).all() and np.isfinite(curve.min_tip_distance_mm).all()
     out = materialize(env, "ball/report")
     report = Path(env["TACIT_REPORTS_DIR"]) / "ball" / "report.md"
     text = report.read_text()
     assert "Table II" in text and "TACIT" in text
+    assert "Learning curves" in text and "TACIT oracle" in text
