@@ -19,6 +19,7 @@ from tacit_pipeline.labels.observation import (
 from tacit_pipeline.labels.plots import best_target_frame, plot_area_events, plot_target_overlay
 from tacit_pipeline.labels.training_set import (
     read_labels_store,
+    read_object_truth,
     read_observation_record,
     write_labels_store,
     write_training_set,
@@ -150,9 +151,11 @@ def training_set_asset(task: str) -> dg.AssetsDefinition:
               description="Policy clouds, state, action, targets and masks in the DP3 replay-buffer layout.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         labels = read_labels_store(labels_path(settings, task))
+        truth = read_object_truth(settings.raw_episode_paths(task), [lb.episode_id for lb in labels])
         path = write_training_set(training_set_path(settings, task), labels,
                                   meta={"source_labels": str(labels_path(settings, task))},
-                                  observation=read_observation_record(labels_path(settings, task)))
+                                  observation=read_observation_record(labels_path(settings, task)),
+                                  object_positions=truth)
         import zarr
 
         g = zarr.open_group(str(path), mode="r")

@@ -50,3 +50,10 @@ class DataLayout:
 
     def rollout(self, task: str, profile: str, split: str, policy: str, seed: int) -> Path:
         return self.rollouts_dir(task, profile) / split / f"{policy}_seed{seed}.parquet"
+
+    def curves_dir(self, task: str, profile: str) -> Path:
+        """Learning curves of every policy (``<policy>/learning_curve.csv``, snapshots, trial logs)."""
+        return self.task_dir(task) / "curves" / profile
+
+    def curve_dir(self, task: str, profile: str, policy: str) -> Path:
+        return self.curves_dir(task, profile) / policy

@@ -292,5 +292,6 @@ def generate_demo(task: str, placement, seed: int, config: SimConfig | None = No
         objects=_stack(frames, "truth/objects"),
         object_names=list(env.object_names),
         attrs={"success": bool(env.success()), "seed": int(seed), "generator": "scripted_expert",
-               "workspace_min": list(config.task.workspace_min), "workspace_max": list(config.task.workspace_max)},
+               "workspace_min": list(config.task.workspace_min), "workspace_max": list(config.task.workspace_max),
+               "start_arm_jitter": float(config.start_arm_jitter)},
     )
