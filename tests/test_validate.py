@@ -86,10 +86,10 @@ def test_missing_attribute_and_wrong_format(tmp_path):
     p = _store(tmp_path, "at")
     g = zarr.open_group(str(p), mode="a")
     del g.attrs["placement"]
-    g.attrs["format_version"] = 2
+    g.attrs["format_version"] = 99
     faults = validate_episode(p)
     assert any("'placement'" in f and "missing" in f for f in faults)
-    assert any("'format_version'" in f and "expected 1" in f for f in faults)
+    assert any("'format_version'" in f and "expected one of (1, 2)" in f for f in faults)
 
 
 def test_not_a_store(tmp_path):

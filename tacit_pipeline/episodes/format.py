@@ -15,10 +15,12 @@ from typing import Any
 import numpy as np
 import zarr
 
-from tacit_pipeline.common.atomic import atomic_dir_write  # noqa: F401  (re-exported: format.atomic_dir_write)
+from tacit_pipeline.common.atomic import atomic_dir_write, ensure_dir_store  # noqa: F401  (re-exported: format.atomic_dir_write)
+from tacit_pipeline.common.integrity import ARRAY_CONFIG, MANIFEST_ATTR, checksum_compressors, write_manifest
 
 FORMAT = "tacit-episode"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: checksummed chunks and the root attribute ``chunk_manifest``
+READABLE_VERSIONS = (1, 2)  # 1: no chunk manifest (lost chunks cannot be detected)
 FINGERTIPS = ("thumb", "index", "middle", "ring")
 SENSED = ("thumb", "index", "middle")
 TAXEL_GRID = (20, 15)
@@ -144,6 +146,15 @@ class Episode:
         return attrs
 
 
+_ID_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-")
+
+
+def is_safe_episode_id(episode_id: object) -> bool:
+    """An id that is one plain file name: no separator, no '..', not hidden, not empty."""
+    return (isinstance(episode_id, str) and 0 < len(episode_id) <= 200 and set(episode_id) <= _ID_CHARS
+            and not episode_id.startswith(".") and episode_id not in (".", ".."))
+
+
 def episode_path(root: str | os.PathLike, episode_id: str) -> Path:
     return Path(root) / f"{episode_id}.zarr"
 
@@ -155,7 +166,11 @@ def _chunks(path: str, shape: tuple[int, ...]) -> tuple[int, ...]:
 
 
 def write_episode(root: str | os.PathLike, ep: Episode) -> Path:
-    """Write ``ep`` to ``<root>/<episode_id>.zarr`` atomically."""
+    """Write ``ep`` to ``<root>/<episode_id>.zarr`` atomically, every chunk checksummed and
+    listed in the root attribute ``chunk_manifest`` (docs/data-format.md, Integrity)."""
+    if not is_safe_episode_id(ep.episode_id):
+        raise FormatError(f"episode {ep.episode_id!r}: attribute 'episode_id': expected a file name "
+                          "(letters, digits, '.', '_', '-'; not starting with '.')")
 
     def _write(tmp: Path) -> None:
         group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
@@ -165,12 +180,14 @@ def write_episode(root: str | os.PathLike, ep: Episode) -> Path:
             if value is None:
                 continue
             arr = np.ascontiguousarray(np.asarray(value, dtype=DTYPES[path]))
-            z = group.create_array(path, shape=arr.shape, dtype=arr.dtype, chunks=_chunks(path, arr.shape))
+            z = group.create_array(path, shape=arr.shape, dtype=arr.dtype, chunks=_chunks(path, arr.shape),
+                                   compressors=checksum_compressors(), config=ARRAY_CONFIG)
             z[...] = arr
             if path == "camera/depth":
                 z.attrs["depth_scale"] = float(ep.depth_scale)
             if path == "truth/objects":
                 z.attrs["names"] = list(ep.object_names)
+        write_manifest(tmp)
 
     return atomic_dir_write(episode_path(root, ep.episode_id), _write)
 
@@ -181,7 +198,7 @@ def read_episode(path: str | os.PathLike, arrays: set[str] | None = None) -> Epi
 
     Raises ``FormatError`` with a one-line message when the store is not a tacit episode.
     """
-    path = Path(path)
+    path = ensure_dir_store(Path(path))
     name = path.name.removesuffix(".zarr")
     try:
         group = zarr.open_group(str(path), mode="r")
@@ -190,6 +207,9 @@ def read_episode(path: str | os.PathLike, arrays: set[str] | None = None) -> Epi
     attrs = dict(group.attrs)
     if attrs.get("format") != FORMAT:
         raise FormatError(f"episode {name}: attribute 'format': expected {FORMAT!r}, got {attrs.get('format')!r}")
+    if attrs.get("format_version") not in READABLE_VERSIONS:
+        raise FormatError(f"episode {name}: attribute 'format_version': expected one of {READABLE_VERSIONS} "
+                          f"(this package reads these), got {attrs.get('format_version')!r}")
     always = {"camera/intrinsics", "camera/extrinsic", "tactile/taxel_positions", "tactile/sensor_to_fingertip", "time"}
     values: dict[str, Any] = {}
     depth_scale = None
@@ -211,7 +231,7 @@ def read_episode(path: str | os.PathLike, arrays: set[str] | None = None) -> Epi
         else:
             values[attr] = np.zeros((0,) * len(z.shape), dtype=z.dtype)
     known = {f.name for f in dataclasses.fields(Episode)}
-    extra = {k: v for k, v in attrs.items() if k not in known and k not in ("format", "format_version")}
+    extra = {k: v for k, v in attrs.items() if k not in known and k not in ("format", "format_version", MANIFEST_ATTR)}
     try:
         return Episode(
             episode_id=str(attrs.get("episode_id", name)),

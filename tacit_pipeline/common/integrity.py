@@ -1,0 +1,138 @@
+"""Chunk manifests of zarr v3 directory stores: a missing or truncated chunk is an error
+naming the array and the frame range, never a fill value.
+
+zarr reads an absent chunk file as the array's fill value, so a deleted chunk of tactile
+depth silently reads as "no gel" (or as a phantom contact) and a deleted state chunk as
+zeros. ``record_chunks`` lists every chunk file a writer produced (size and CRC-32 of the
+encoded bytes) and the writer stores that list in the root attribute ``chunk_manifest``;
+``chunk_faults`` compares a store on disk with it. Writers also write every chunk, even an
+all-fill one (``ARRAY_CONFIG``), so that "absent" always means "lost".
+"""
+from __future__ import annotations
+
+import json
+import os
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+MANIFEST_ATTR = "chunk_manifest"
+MANIFEST_VERSION = 1
+ARRAY_CONFIG = {"write_empty_chunks": True}  # every chunk on disk: absence means loss
+_READ_BLOCK = 1 << 20
+
+
+def checksum_compressors():
+    """The codec chain of every array we write: zstd (zarr's default) with its content
+    checksum on, then a CRC-32C of the encoded chunk (zarr v3 ``crc32c`` codec), so a flipped
+    or truncated chunk fails to decode instead of decoding to garbage."""
+    from zarr.codecs import Crc32cCodec, ZstdCodec
+
+    return (ZstdCodec(level=0, checksum=True), Crc32cCodec())
+
+
+def _file_crc(path: Path) -> int:
+    crc = 0
+    with open(path, "rb") as f:
+        while block := f.read(_READ_BLOCK):
+            crc = zlib.crc32(block, crc)
+    return crc
+
+
+def _array_dirs(store: Path) -> list[Path]:
+    """Directories of ``store`` that hold a zarr v3 array (their zarr.json says so)."""
+    out = []
+    for meta in sorted(store.rglob("zarr.json")):
+        try:
+            node = json.loads(meta.read_text()).get("node_type")
+        except (OSError, ValueError):
+            continue
+        if node == "array":
+            out.append(meta.parent)
+    return out
+
+
+def record_chunks(store: str | os.PathLike) -> dict:
+    """``{"version", "arrays": {array path: {chunk key: [bytes, crc32]}}}`` of every chunk
+    file under ``store`` (keys relative to the array, e.g. ``c/0/0/0``)."""
+    store = Path(store)
+    arrays = {}
+    for adir in _array_dirs(store):
+        chunks = {}
+        for f in sorted(adir.rglob("*")):
+            if f.is_file() and f.name != "zarr.json":
+                chunks[f.relative_to(adir).as_posix()] = [f.stat().st_size, _file_crc(f)]
+        arrays[adir.relative_to(store).as_posix()] = chunks
+    return {"version": MANIFEST_VERSION, "arrays": arrays}
+
+
+def write_manifest(store: str | os.PathLike) -> dict:
+    """Record the chunks of a freshly written store in its root attribute ``chunk_manifest``."""
+    import zarr
+
+    manifest = record_chunks(store)
+    zarr.open_group(str(store), mode="r+").attrs[MANIFEST_ATTR] = manifest
+    return manifest
+
+
+@dataclass(frozen=True)
+class ChunkFault:
+    array: str  # array path inside the store
+    chunk: str  # chunk key, e.g. c/3/0/0
+    problem: str  # "missing", "truncated (...)", "modified (...)"
+    frames: tuple[int, int] | None  # [start, stop) along axis 0 when the array has one
+
+    def line(self, owner: str) -> str:
+        where = f"frames {self.frames[0]}-{self.frames[1] - 1}" if self.frames else f"chunk {self.chunk}"
+        return f"{owner}: array '{self.array}': chunk {self.chunk} ({where}) {self.problem}; expected the chunk the writer recorded"
+
+
+def _frame_range(adir: Path, key: str) -> tuple[int, int] | None:
+    try:
+        meta = json.loads((adir / "zarr.json").read_text())
+        shape = meta["shape"]
+        chunk0 = meta["chunk_grid"]["configuration"]["chunk_shape"][0]
+        index0 = int(key.split("/")[1])
+    except (OSError, ValueError, KeyError, IndexError, TypeError):
+        return None
+    if not shape:
+        return None
+    start = index0 * int(chunk0)
+    return start, min(start + int(chunk0), int(shape[0]))
+
+
+def chunk_faults(store: str | os.PathLike, manifest: dict | None) -> list[ChunkFault]:
+    """Every recorded chunk that is absent, shorter or longer, or whose bytes changed."""
+    store = Path(store)
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("arrays"), dict):
+        return [ChunkFault("<root>", "-", f"attribute '{MANIFEST_ATTR}' malformed", None)]
+    faults = []
+    for array, chunks in sorted(manifest["arrays"].items()):
+        adir = store / array
+        if not (adir / "zarr.json").is_file():
+            faults.append(ChunkFault(array, "zarr.json", "missing (the whole array)", None))
+            continue
+        for key, (size, crc) in sorted(chunks.items()):
+            f = adir / key
+            if not f.is_file():
+                faults.append(ChunkFault(array, key, "missing", _frame_range(adir, key)))
+                continue
+            actual = f.stat().st_size
+            if actual != size:
+                faults.append(ChunkFault(array, key, f"truncated or padded ({actual} bytes, recorded {size})",
+                                         _frame_range(adir, key)))
+            elif _file_crc(f) != crc:
+                faults.append(ChunkFault(array, key, "modified (CRC-32 differs from the recorded one)",
+                                         _frame_range(adir, key)))
+    return faults
+
+
+def verify_store(store: str | os.PathLike, owner: str, attrs: dict) -> None:
+    """Raise ``ValueError`` (one line: owner, array, chunk, frames) on the first chunk fault of
+    a store that carries a manifest; stores written before manifests existed pass."""
+    if MANIFEST_ATTR not in attrs:
+        return
+    faults = chunk_faults(store, attrs[MANIFEST_ATTR])
+    if faults:
+        more = f" (+{len(faults) - 1} more)" if len(faults) > 1 else ""
+        raise ValueError(faults[0].line(owner) + more)
