@@ -11,8 +11,10 @@ from tacit_pipeline.labels.coverage import label_coverage
 from tacit_pipeline.labels.plots import best_target_frame, plot_area_events, plot_target_overlay
 from tacit_pipeline.labels.observation import ObservationConfig, balance_contact_budget, episode_labels
 from tacit_pipeline.labels.training_set import read_labels_store, write_labels_store, write_training_set
+from tacit_pipeline.episodes.validate import gate_episodes
 
 from .plots import fig_png, png_markdown
+from .raw import faults_summary, read_raw_manifest
 from .resources import TASKS, TacitSettings, write_json_atomic
 
 
@@ -37,38 +39,66 @@ def bad_episodes_path(settings: TacitSettings, task: str) -> Path:
     return settings.task_dir(task) / "labels_bad_episodes.json"
 
 
+def _episode_fault_line(name: str, exc: BaseException) -> str:
+    """One line naming the episode for any exception of the label chain (its own ValueErrors
+    already name episode and field; anything else is an internal error of that episode)."""
+    text = (str(exc).strip().splitlines() or [""])[0]
+    if isinstance(exc, ValueError) and text.startswith(f"episode {name}"):
+        return text
+    return f"episode {name}: label chain: expected labels, got {type(exc).__name__}: {text}"
+
+
 def labels_asset(task: str) -> dg.AssetsDefinition:
     @dg.asset(key=[task, "labels"], deps=[dg.AssetKey([task, "raw_demonstrations"])], group_name=task, kinds={"zarr"},
               description="TACIT label chain of every episode (§III-A): clouds, tactile points, contact areas, "
                           "events, onset centroids, supervised masks, aligned targets, TACIT-contact targets.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         cfg = observation_config(settings)
-        paths = settings.raw_episode_paths(task)
-        labels, bad = [], []
-        for i, p in enumerate(paths):
+        m = read_raw_manifest(settings, task)
+        skip = settings.skip_bad_episodes
+        if m["rejected"] and not skip:
+            raise ValueError(faults_summary(task, "raw_demonstrations rejected episodes (fix them, or set "
+                                            "skip_bad_episodes)", m["rejected"], len(m["episodes"]) + len(m["rejected"])))
+        # the gate again: the stores may have changed since the raw asset ran
+        gate = gate_episodes(m["episodes"], task)
+        if gate.rejected and not skip:
+            raise ValueError(faults_summary(task, "validation", gate.rejected, len(m["episodes"])))
+        bad = [f for faults in {**m["rejected"], **gate.rejected}.values() for f in faults]
+        for line in bad:
+            context.log.warning(f"skipped: {line}")
+        labelled = []  # (path, labels)
+        for i, p in enumerate(gate.passed):
+            name = Path(p).name.removesuffix(".zarr")
             try:
-                ep = fmt.read_episode(p)
-                lb = episode_labels(ep, cfg)
-            except ValueError as exc:
-                if not settings.skip_bad_episodes:
-                    raise
-                bad.append(str(exc).splitlines()[0])
-                context.log.warning(f"skipped: {bad[-1]}")
+                lb = episode_labels(fmt.read_episode(p), cfg)
+            except Exception as exc:  # noqa: BLE001 - any per-episode failure is named, then raised or skipped
+                line = _episode_fault_line(name, exc)
+                if not skip:
+                    raise ValueError(line) from exc
+                bad.append(line)
+                context.log.warning(f"skipped: {line}")
                 continue
-            labels.append(lb)
-            context.log.info(f"{task}: labels {i + 1}/{len(paths)} {lb.episode_id}: {lb.n_events} events, "
+            labelled.append((p, lb))
+            context.log.info(f"{task}: labels {i + 1}/{len(gate.passed)} {lb.episode_id}: {lb.n_events} events, "
                              f"{int(lb.tacit_mask.sum())}/{lb.n_frames} supervised frames")
-        if not labels:
-            raise ValueError(f"task {task}: no episode yielded labels ({len(bad)} bad)")
+        if not labelled:
+            raise ValueError(f"task {task}: no episode yielded labels ({len(bad)} bad): " + "; ".join(bad[:3]))
+        labels = [lb for _, lb in labelled]
+        source_of = {lb.episode_id: p for p, lb in labelled}
+        unsupervised = [f"episode {lb.episode_id}: no supervised frame (no contact event): it adds no attention "
+                        "supervision" for lb in labels if not lb.tacit_mask.any()]
+        for w in unsupervised:
+            context.log.warning(w)
         labels = balance_contact_budget(labels, cfg)
         write_labels_store(labels_path(settings, task), labels)
-        write_json_atomic(bad_episodes_path(settings, task), {"bad": bad})
+        write_json_atomic(bad_episodes_path(settings, task), {"bad": bad, "warnings": unsupervised})
         cov = label_coverage(labels)
         # figures on the first episode with an event (else the first)
         lb = next((x for x in labels if x.n_events), labels[0])
         md = {
             "episodes": len(labels),
             "skipped_episodes": len(bad),
+            "episodes_without_supervision": dg.MetadataValue.md("\n".join(f"- {w}" for w in unsupervised) or "none"),
             "events": int(sum(x.n_events for x in labels)),
             "frames": int(sum(x.n_frames for x in labels)),
             "supervised_frames": int(sum(int(x.tacit_mask.sum()) for x in labels)),
@@ -79,7 +109,7 @@ def labels_asset(task: str) -> dg.AssetsDefinition:
         }
         frame = best_target_frame(lb)
         if frame is not None:
-            ep = fmt.read_episode(next(p for p in paths if p.name == f"{lb.episode_id}.zarr"), arrays={"camera/rgb"})
+            ep = fmt.read_episode(source_of[lb.episode_id], arrays={"camera/rgb"})
             fig = plot_target_overlay(ep.rgb[frame], ep.intrinsics, ep.extrinsic, lb, frame)
             md["target_overlay"] = png_markdown(fig_png(fig), "Gaussian target on RGB (Fig. 1)")
         return dg.MaterializeResult(metadata=md)
@@ -91,9 +121,13 @@ def labels_check(task: str) -> dg.AssetChecksDefinition:
     @dg.asset_check(asset=dg.AssetKey([task, "labels"]), name="no_bad_episodes",
                     description="Lists episodes skipped as malformed (settings.skip_bad_episodes); fails if any.")
     def _check(settings: TacitSettings) -> dg.AssetCheckResult:
-        bad = json.loads(bad_episodes_path(settings, task).read_text())["bad"]
-        return dg.AssetCheckResult(passed=not bad, metadata={"bad_episodes": len(bad),
-                                   "list": dg.MetadataValue.md("\n".join(f"- {b}" for b in bad) or "none")})
+        record = json.loads(bad_episodes_path(settings, task).read_text())
+        bad, warnings = record["bad"], record.get("warnings", [])
+        summary = f"task {task}: {len(bad)} episodes skipped" if bad else f"task {task}: no episode skipped"
+        return dg.AssetCheckResult(passed=not bad, description="\n".join([summary] + bad + warnings),
+                                   metadata={"bad_episodes": len(bad),
+                                             "list": dg.MetadataValue.md("\n".join(f"- {b}" for b in bad) or "none"),
+                                             "warnings": dg.MetadataValue.md("\n".join(f"- {w}" for w in warnings) or "none")})
 
     return _check
 

@@ -1,5 +1,11 @@
-"""Raw demonstration assets: simulated by default, or read from a recorded directory."""
+"""Raw demonstration assets: simulated by default, or read from a recorded directory.
 
+Every episode passes the validation gate (``tacit_pipeline.episodes.validate.gate_episodes``)
+here; the raw manifest lists only the episodes that passed, and records the named faults
+of the others (``rejected``) for the blocking check and for the label asset.
+"""
+
+import json
 from pathlib import Path
 
 import dagster as dg
@@ -8,7 +14,7 @@ import pandas as pd
 import zarr
 
 from tacit_pipeline.episodes.format import list_episodes
-from tacit_pipeline.episodes.validate import validate_episode
+from tacit_pipeline.episodes.validate import gate_episodes
 
 from .plots import png_markdown, rgb_depth_figure
 from .resources import TASKS, TacitSettings, write_json_atomic
@@ -32,6 +38,28 @@ def _episode_table(paths: list[Path]) -> pd.DataFrame:
                  duration_s=round(float(t[-1] - t[0]), 2), success=g.attrs.get("success"))
         )
     return pd.DataFrame(rows)
+
+
+MAX_LISTED_FAULTS = 3  # faults quoted in a one-line failure message (all are in the check's description)
+
+
+def read_raw_manifest(settings: TacitSettings, task: str) -> dict:
+    """The raw manifest of ``task``: ``episodes`` (stores that passed the gate), ``rejected``
+    ({episode: [fault lines]}) and ``warnings``."""
+    p = settings.manifest_path(task)
+    if not p.exists():
+        raise FileNotFoundError(f"task {task}: raw manifest {p} missing: materialise {task}/raw_demonstrations first")
+    m = json.loads(p.read_text())
+    return {"episodes": list(m.get("episodes", [])), "rejected": dict(m.get("rejected", {})),
+            "warnings": list(m.get("warnings", [])), "source": m.get("source")}
+
+
+def faults_summary(task: str, what: str, rejected: dict[str, list[str]], total: int) -> str:
+    """One line naming the first faults (episode, field, expectation) and how many more there are."""
+    lines = [f for faults in rejected.values() for f in faults]
+    shown = "; ".join(lines[:MAX_LISTED_FAULTS])
+    more = f"; (+{len(lines) - MAX_LISTED_FAULTS} more faults)" if len(lines) > MAX_LISTED_FAULTS else ""
+    return f"task {task}: {what}: {len(rejected)} of {total} episodes rejected: {shown}{more}"
 
 
 def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
@@ -62,21 +90,30 @@ def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
             paths = generate_dataset(task, out, n=settings.n_demos, seed=settings.sim_seed,
                                      config=sim_config(settings), progress=False, on_episode=on_episode)
             source = "simulator"
-        write_json_atomic(settings.manifest_path(task), {"task": task, "source": source,
-                                                          "episodes": [str(Path(p).resolve()) for p in paths]})
+        gate = gate_episodes(paths, task)
+        for w in gate.warnings:
+            context.log.warning(w)
+        for line in gate.fault_lines():
+            context.log.error(line)
+        write_json_atomic(settings.manifest_path(task), {
+            "task": task, "source": source, "episodes": [str(Path(p).resolve()) for p in gate.passed],
+            "rejected": gate.rejected, "warnings": gate.warnings})
+        paths = gate.passed
+        md = {"source": source, "episodes": len(paths), "rejected_episodes": len(gate.rejected)}
+        if not paths:  # the blocking check names every fault
+            context.log.error(faults_summary(task, "no episode passed validation", gate.rejected, len(gate.rejected)))
+            return dg.MaterializeResult(metadata=md)
         table = _episode_table(paths)
         g = zarr.open_group(str(paths[0]), mode="r")
         mid = g["time"].shape[0] // 2
         png = rgb_depth_figure(g["camera/rgb"][mid], g["camera/depth"][mid] * g["camera/depth"].attrs["depth_scale"],
                                f"{paths[0].name} frame {mid}")
-        md = {
-            "source": source,
-            "episodes": len(paths),
+        md.update({
             "frames": int(table.frames.sum()),
             "duration_s": float(table.duration_s.sum()),
             "placements": dg.MetadataValue.md(table.to_markdown(index=False)),
             "frame_preview": png_markdown(png, "RGB and depth"),
-        }
+        })
         if table.success.notna().any():
             md["expert_success_rate"] = float(np.mean(table.success.astype(bool)))
         return dg.MaterializeResult(metadata=md)
@@ -86,18 +123,28 @@ def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
 
 def raw_validation_check(task: str) -> dg.AssetChecksDefinition:
     @dg.asset_check(asset=dg.AssetKey([task, "raw_demonstrations"]), name="episodes_valid",
-                    description="Every episode passes the format validator (shapes, dtypes, attributes, physics).",
+                    description="Every episode passes the validation gate (attributes, shapes, dtypes, chunk integrity, "
+                                "values, calibration physics, id/task/fps). Fails naming each episode and field; with "
+                                "settings.skip_bad_episodes the failure is a warning and the others go on.",
                     blocking=True)
-    def _check(settings: TacitSettings) -> dg.AssetCheckResult:
-        faults = []
-        paths = settings.raw_episode_paths(task)
-        for p in paths:
-            faults += validate_episode(p)
-        return dg.AssetCheckResult(
-            passed=not faults,
-            metadata={"episodes": len(paths), "faults": len(faults),
-                      "first_faults": dg.MetadataValue.md("\n".join(f"- {f}" for f in faults[:20]) or "none")},
+    def _check(context: dg.AssetCheckExecutionContext, settings: TacitSettings):
+        m = read_raw_manifest(settings, task)
+        rejected, skip = m["rejected"], settings.skip_bad_episodes
+        lines = [f for faults in rejected.values() for f in faults]
+        total = len(m["episodes"]) + len(rejected)
+        for line in lines:
+            (context.log.warning if skip else context.log.error)(line)
+        summary = (faults_summary(task, "skipped (skip_bad_episodes)" if skip else "validation", rejected, total)
+                   if rejected else f"task {task}: all {total} episodes valid")
+        yield dg.AssetCheckResult(
+            passed=not rejected, severity=dg.AssetCheckSeverity.WARN if skip else dg.AssetCheckSeverity.ERROR,
+            description="\n".join([summary] + lines),
+            metadata={"episodes": total, "rejected_episodes": len(rejected), "faults": len(lines),
+                      "rejected": dg.MetadataValue.md("\n".join(f"- {f}" for f in lines) or "none"),
+                      "warnings": dg.MetadataValue.md("\n".join(f"- {w}" for w in m["warnings"]) or "none")},
         )
+        if rejected and not skip:  # the step failure itself names the episodes and fields (CLI, UI run view)
+            raise dg.Failure(description=summary)
 
     return _check
 

@@ -17,6 +17,8 @@ import numpy as np
 import torch
 import zarr
 
+from tacit_pipeline.common.integrity import verify_store
+
 from .config import PolicyConfig
 from .normalizer import fit_stats
 
@@ -102,6 +104,7 @@ def load_training_set(path: str | Path, config: PolicyConfig) -> TrainingSet:
     except Exception as exc:  # noqa: BLE001 - zarr raises several kinds
         raise ValueError(f"training set {name}: store {path}: expected a zarr group ({type(exc).__name__})") from None
     attrs = dict(root.attrs)
+    verify_store(path, f"training set {name}", attrs)  # a lost chunk is an error, not zeros
     arms = int(attrs.get("arms", config.arms))
     n_camera = int(attrs.get("n_camera", config.n_camera))
     if arms != config.arms:

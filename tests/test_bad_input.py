@@ -99,7 +99,7 @@ def test_malformed_episode_fails_the_blocking_format_check(tmp_path):
     assert not result.success
     checks = [e.asset_check_evaluation_data for e in result.all_events if e.event_type_value == "ASSET_CHECK_EVALUATION"]
     assert checks and not checks[0].passed
-    assert "episode nan_state: array 'robot/state'" in checks[0].metadata["first_faults"].value
+    assert "episode nan_state: array 'robot/state'" in checks[0].metadata["rejected"].value
     assert not (tmp_path / "data" / "ball" / "labels.zarr").exists()  # blocked before labels ran
 
 

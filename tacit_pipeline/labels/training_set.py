@@ -6,7 +6,9 @@ Training set (docs/INTERFACES.md), one zarr v3 group:
 Label store: one subgroup per episode holding every array of ``EpisodeLabels``.
 
 Both are written atomically (``format.atomic_dir_write``), chunked along time, and are
-byte-for-byte identical for identical inputs.
+byte-for-byte identical for identical inputs. Every chunk is checksummed (zstd content
+checksum + CRC-32C codec) and listed in the root attribute ``chunk_manifest``; the readers
+refuse a store with a missing or truncated chunk, naming the array and the frames.
 """
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ from typing import Any
 import numpy as np
 import zarr
 
+from tacit_pipeline.common.atomic import ensure_dir_store
+from tacit_pipeline.common.integrity import ARRAY_CONFIG, checksum_compressors, verify_store, write_manifest
 from tacit_pipeline.episodes import format as fmt
 from tacit_pipeline.labels.contact import ContactEvent
 from tacit_pipeline.labels.observation import EpisodeLabels
@@ -44,7 +48,8 @@ def _put(group, name: str, value: np.ndarray, time_axis: int | None, chunk_frame
     chunks = [max(1, s) for s in value.shape]
     if time_axis is not None and value.ndim:
         chunks[time_axis] = max(1, min(chunk_frames, value.shape[time_axis]))
-    z = group.create_array(name, shape=value.shape, dtype=value.dtype, chunks=tuple(chunks))
+    z = group.create_array(name, shape=value.shape, dtype=value.dtype, chunks=tuple(chunks),
+                           compressors=checksum_compressors(), config=ARRAY_CONFIG)
     if value.size:
         z[...] = value
 
@@ -111,7 +116,8 @@ def write_training_set(
         for key in DATA_KEYS:  # preallocated, filled one episode at a time (bounded memory)
             shape = (total,) + sample[key].shape[1:]
             chunks = (max(1, min(chunk_frames, total)),) + tuple(max(1, n) for n in shape[1:])
-            arrays[key] = data.create_array(key, shape=shape, dtype=sample[key].dtype, chunks=chunks)
+            arrays[key] = data.create_array(key, shape=shape, dtype=sample[key].dtype, chunks=chunks,
+                                            compressors=checksum_compressors(), config=ARRAY_CONFIG)
         start = 0
         for i, lb in enumerate(labels):
             values = _episode_arrays(lb, None if episodes is None else episodes[i])
@@ -124,16 +130,18 @@ def write_training_set(
                 arrays[key][start : start + lb.n_frames] = values[key]
             start += lb.n_frames
         _put(root.create_group("meta"), "episode_ends", ends, None, chunk_frames)
+        write_manifest(tmp)
 
     return fmt.atomic_dir_write(Path(path), _write)
 
 
 def read_training_set(path: str | os.PathLike) -> dict[str, Any]:
     """``{"data": {key: array}, "meta": {"episode_ends": array}, "attrs": dict}``."""
-    root = zarr.open_group(str(path), mode="r")
+    root = zarr.open_group(str(ensure_dir_store(path)), mode="r")
     attrs = dict(root.attrs)
     if attrs.get("format") != TRAINING_SET_FORMAT:
         raise ValueError(f"training set {path}: attribute 'format': expected {TRAINING_SET_FORMAT!r}, got {attrs.get('format')!r}")
+    verify_store(path, f"training set {path}", attrs)
     data = {key: root["data"][key][...] for key in DATA_KEYS}
     return {"data": data, "meta": {"episode_ends": root["meta"]["episode_ends"][...]}, "attrs": attrs}
 
@@ -159,16 +167,18 @@ def write_labels_store(path: str | os.PathLike, labels: list[EpisodeLabels], chu
                 ev = np.asarray([[e.start, e.stop] for e in lb.events[arm]], dtype=np.int64).reshape(-1, 2)
                 _put(g, f"events_h{arm}", ev, None, chunk_frames)
                 _put(g, f"onset_centroids_h{arm}", np.asarray(lb.onset_centroids[arm], dtype=np.float64).reshape(-1, 3), None, chunk_frames)
+        write_manifest(tmp)
 
     return fmt.atomic_dir_write(Path(path), _write)
 
 
 def read_labels_store(path: str | os.PathLike) -> list[EpisodeLabels]:
     """The ``EpisodeLabels`` of a label store, in written order."""
-    root = zarr.open_group(str(path), mode="r")
+    root = zarr.open_group(str(ensure_dir_store(path)), mode="r")
     attrs = dict(root.attrs)
     if attrs.get("format") != LABELS_FORMAT:
         raise ValueError(f"label store {path}: attribute 'format': expected {LABELS_FORMAT!r}, got {attrs.get('format')!r}")
+    verify_store(path, f"label store {path}", attrs)
     out = []
     for eid in attrs["episode_ids"]:
         g = root[eid]
