@@ -33,6 +33,8 @@ class TacitSettings(dg.ConfigurableResource):
     crop_max: list[float] = [1.0, 0.45, 0.7]
     theta_on: float = 5.0  # cells; SPEC §3: 5 for robot-like data (ours, 20 Hz sim), 20 at the paper's sim scale
     train_max_steps: int = int(os.environ.get("TACIT_TRAIN_MAX_STEPS", "0"))  # 0: the profile's budget
+    train_checkpoint_every: int = int(os.environ.get("TACIT_TRAIN_CHECKPOINT_EVERY", "0"))  # steps; 0: the profile's
+    train_restart: bool = os.environ.get("TACIT_TRAIN_RESTART", "0").lower() in ("1", "true", "yes")  # ignore a checkpoint of other settings
     observe_every: int = 50  # training steps per context.log line / AssetObservation
     eval_workers: int = int(os.environ.get("TACIT_EVAL_WORKERS", "2"))  # parallel sessions (one core each)
     eval_sessions: int = int(os.environ.get("TACIT_EVAL_SESSIONS", "3"))  # paper: three sessions

@@ -48,8 +48,10 @@ def policy_asset(task: str) -> dg.AssetsDefinition:
         cfg = profile_config(settings.profile)
         if settings.train_max_steps > 0:
             cfg = dataclasses.replace(cfg, max_steps=settings.train_max_steps)
+        if settings.train_checkpoint_every > 0:
+            cfg = dataclasses.replace(cfg, checkpoint_every=settings.train_checkpoint_every)
         result = train(name, training_set_path(settings, task), out, profile=settings.profile, seed=seed,
-                       log=log, observe_every=every, device="auto", config=cfg)
+                       log=log, observe_every=every, device="auto", config=cfg, restart=settings.train_restart)
         hist = pd.DataFrame(result.loss_history)
         return dg.MaterializeResult(metadata={
             "policy": name, "seed": seed, "profile": result.profile, "steps": result.steps,

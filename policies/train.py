@@ -7,6 +7,12 @@ holds model, EMA, optimiser, normaliser statistics, every RNG state, the step an
 history; it is written aside and moved into place with ``os.replace`` every
 ``checkpoint_every`` steps and at the end. A killed run resumes from it and finishes with the
 same weights as an uninterrupted one.
+
+Resume says what it does. A checkpoint is resumed when its identity (policy, seed, training
+data, every ``TrainConfig`` field except ``RESUME_COMPATIBLE_FIELDS``) matches the run: a
+larger step budget extends a finished run from its last step, with the same weights as an
+uninterrupted run of the larger budget. Any other difference is refused with one line naming
+the setting, unless ``restart=True`` (settings.train_restart) trains from step 0.
 """
 from __future__ import annotations
 
@@ -29,6 +35,14 @@ from .policy import VisuotactileDiffusionPolicy
 
 CHECKPOINT_NAME = "checkpoint.pt"
 CHECKPOINT_FORMAT = "tacit-policy-checkpoint-v1"
+# TrainConfig fields a checkpoint may differ in and still be resumed: they do not change the
+# weights of the steps already taken (the step budget, how often to checkpoint or to log).
+RESUME_COMPATIBLE_FIELDS = ("max_steps", "checkpoint_every", "observe_every")
+RESTART_HINT = "set restart (settings.train_restart, TACIT_TRAIN_RESTART=1) to train from step 0"
+
+
+class CheckpointMismatch(ValueError):
+    """The checkpoint of ``out_dir`` cannot be resumed by this run (one line names why)."""
 
 
 @dataclass
@@ -90,26 +104,77 @@ def _set_rng_states(states: dict) -> None:
 
 
 def save_checkpoint_atomic(path: Path, payload: dict) -> None:
-    """torch.save to a temporary file beside ``path``, fsync, then ``os.replace`` into place."""
+    """torch.save to a temporary file beside ``path``, fsync, then ``os.replace`` into place.
+    A full disk or a read-only directory is one ``OSError`` line naming the path."""
     from tacit_pipeline.common.atomic import atomic_path
 
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        torch.save(payload, f)
-        f.flush()
-        os.fsync(f.fileno())
+    try:
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            torch.save(payload, f)
+            f.flush()
+            os.fsync(f.fileno())
+    except (OSError, RuntimeError) as exc:  # torch.save reports a full disk as RuntimeError (inline_container)
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        if isinstance(exc, OSError) and exc.strerror:
+            reason = exc.strerror
+        raise OSError(f"checkpoint {path}: could not write it ({type(exc).__name__}: {reason}); "
+                      "expected a writable directory with free space") from exc
 
 
 def _identity(policy_name: str, cfg: TrainConfig, seed: int, fingerprint: str) -> dict:
     """What a checkpoint must match to be resumed: policy, seed, data and every knob that
-    changes the weights (how often to checkpoint or to log does not)."""
-    knobs = {k: v for k, v in to_dict(cfg).items() if k not in ("checkpoint_every", "observe_every")}
+    changes the weights (``RESUME_COMPATIBLE_FIELDS`` do not)."""
+    knobs = {k: v for k, v in to_dict(cfg).items() if k not in RESUME_COMPATIBLE_FIELDS}
     return {"policy_name": policy_name, "train_config": knobs, "seed": int(seed), "data": fingerprint}
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{key}."))
+        else:
+            out[key] = v
+    return out
+
+
+def identity_difference(saved: dict, wanted: dict) -> tuple[str, object, object] | None:
+    """The first setting in which a checkpoint's identity differs from the run's:
+    (setting, checkpoint value, run value), or None when they match."""
+    a = _flatten({k: v for k, v in saved.items() if k != "train_config"} | dict(saved.get("train_config", {})))
+    b = _flatten({k: v for k, v in wanted.items() if k != "train_config"} | dict(wanted.get("train_config", {})))
+    for key in list(b) + [k for k in a if k not in b]:
+        if a.get(key, "<absent>") != b.get(key, "<absent>"):
+            name = {"policy_name": "policy", "data": "training set (fingerprint)"}.get(key, key)
+            return name, a.get(key, "<absent>"), b.get(key, "<absent>")
+    return None
+
+
+def resume_refusal(ckpt_path: Path, ck: object, identity: dict, total: int) -> str | None:
+    """Why the checkpoint at ``ckpt_path`` cannot be resumed by this run (one line), or None."""
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        found = ck.get("format") if isinstance(ck, dict) else type(ck).__name__
+        return f"checkpoint {ckpt_path}: field 'format': checkpoint has {found!r}, run expects {CHECKPOINT_FORMAT!r}; {RESTART_HINT}"
+    diff = identity_difference(ck.get("identity", {}), identity)
+    if diff is not None:
+        name, had, asks = diff
+        return f"checkpoint {ckpt_path}: setting '{name}': checkpoint has {had!r}, run asks {asks!r}; {RESTART_HINT}"
+    if int(ck["step"]) > total:
+        return (f"checkpoint {ckpt_path}: setting 'max_steps': checkpoint is at step {int(ck['step'])}, run asks "
+                f"{total} steps; a budget can be extended, not shortened; {RESTART_HINT}")
+    return None
 
 
 def train(policy_name: str, training_set_path: str | os.PathLike, out_dir: str | os.PathLike, profile: str = "cpu",
           seed: int = 1, arms: int | None = None, log: Callable[[dict], None] | None = None,
-          observe_every: int | None = None, device: str = "auto", config: TrainConfig | None = None) -> TrainResult:
-    """Train ``policy_name`` on a training-set zarr; resume from ``<out_dir>/checkpoint.pt`` if it matches.
+          observe_every: int | None = None, device: str = "auto", config: TrainConfig | None = None,
+          restart: bool = False) -> TrainResult:
+    """Train ``policy_name`` on a training-set zarr; resume from ``<out_dir>/checkpoint.pt``.
+
+    A checkpoint of another setting raises ``CheckpointMismatch`` (one line naming it) unless
+    ``restart`` (then training starts at step 0 and replaces the checkpoint); a checkpoint of
+    a smaller step budget is extended.
 
     ``config`` overrides the profile's ``TrainConfig`` (its ``policy`` gives the architecture);
     ``observe_every`` overrides its loss-history / log period. ``log`` receives one dict per
@@ -120,6 +185,8 @@ def train(policy_name: str, training_set_path: str | os.PathLike, out_dir: str |
         if observe_every < 1:
             raise ValueError(f"train {policy_name}: observe_every {observe_every}: expected >= 1")
         cfg = dataclasses.replace(cfg, observe_every=int(observe_every))
+    if cfg.checkpoint_every < 1:
+        raise ValueError(f"train {policy_name}: setting 'checkpoint_every' {cfg.checkpoint_every}: expected >= 1 steps")
     if arms is None:
         import zarr
 
@@ -133,13 +200,13 @@ def train(policy_name: str, training_set_path: str | os.PathLike, out_dir: str |
     if dev.type == "cpu":
         torch.use_deterministic_algorithms(True)
     try:
-        return _train(policy_name, training_set_path, out_dir, cfg, pcfg, seed, log, dev)
+        return _train(policy_name, training_set_path, out_dir, cfg, pcfg, seed, log, dev, restart)
     finally:
         torch.use_deterministic_algorithms(previous)
 
 
 def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg, seed: int,
-           log: Callable[[dict], None] | None, dev: torch.device) -> TrainResult:
+           log: Callable[[dict], None] | None, dev: torch.device, restart: bool = False) -> TrainResult:
     data = load_training_set(training_set_path, pcfg)
     sampler = BatchSampler(data, pcfg, cfg.batch_size, seed)
     identity = _identity(policy_name, cfg, seed, data.fingerprint())
@@ -156,18 +223,23 @@ def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg,
     opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
     step, history, acc = 0, [], {}
     resumed_from = 0
-    if ckpt_path.exists():
-        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        if ck.get("format") == CHECKPOINT_FORMAT and ck.get("identity") == identity:
-            policy.load_state_dict(ck["model"])
-            if ema is not None:
-                ema.load_state_dict(ck["ema"])
-            opt.load_state_dict(ck["optimizer"])
-            step, history, acc = int(ck["step"]), list(ck["loss_history"]), dict(ck["accumulator"])
-            _set_rng_states(ck["rng"])
-            resumed_from = step
-
     total = cfg.total_steps
+    if ckpt_path.exists() and not restart:
+        try:
+            ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        except Exception as exc:  # noqa: BLE001 - a truncated or foreign file
+            raise CheckpointMismatch(f"checkpoint {ckpt_path}: expected a readable torch checkpoint "
+                                     f"({type(exc).__name__}); {RESTART_HINT}") from None
+        refusal = resume_refusal(ckpt_path, ck, identity, total)
+        if refusal is not None:
+            raise CheckpointMismatch(refusal)
+        policy.load_state_dict(ck["model"])
+        if ema is not None:
+            ema.load_state_dict(ck["ema"])
+        opt.load_state_dict(ck["optimizer"])
+        step, history, acc = int(ck["step"]), list(ck["loss_history"]), dict(ck["accumulator"])
+        _set_rng_states(ck["rng"])
+        resumed_from = step
 
     def checkpoint() -> None:
         save_checkpoint_atomic(ckpt_path, {

@@ -1,13 +1,15 @@
 """Training loop: loss goes down, determinism, atomic checkpoints, resume after a kill."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
 
 from policies import load_policy, plot_loss_curve, train
 from policies.policy import VisuotactileDiffusionPolicy
-from policies.train import CHECKPOINT_NAME, ema_decay
+from policies.train import CHECKPOINT_NAME, RESUME_COMPATIBLE_FIELDS, CheckpointMismatch, ema_decay
 
 from .policy_factories import identity_stats, make_batch, tiny_policy_config, tiny_train_config, write_training_set
 
@@ -105,12 +107,71 @@ def test_checkpoint_contents_and_load_policy(tmp_path, training_set):
     assert again.resumed_from_step == 4 and again.steps == 4 and again.loss_history == r.loss_history
 
 
-def test_changed_data_starts_afresh(tmp_path, training_set):
+def test_changed_data_is_refused_naming_it_unless_restart(tmp_path, training_set):
     cfg = tiny_train_config(steps=2, checkpoint_every=1, observe_every=1)
     train("a1_dp3", training_set, tmp_path / "run", config=cfg, seed=1)
     other = write_training_set(tmp_path / "other.zarr", tiny_policy_config("tacit"), episode_lengths=(30, 25), seed=5)
-    r = train("a1_dp3", other, tmp_path / "run", config=cfg, seed=1)
-    assert r.resumed_from_step == 0
+    with pytest.raises(CheckpointMismatch, match=r"setting 'training set \(fingerprint\)'.*set restart"):
+        train("a1_dp3", other, tmp_path / "run", config=cfg, seed=1)
+    r = train("a1_dp3", other, tmp_path / "run", config=cfg, seed=1, restart=True)
+    assert r.resumed_from_step == 0 and r.steps == 2
+
+
+def test_extending_a_finished_run_by_half_matches_an_uninterrupted_longer_run(tmp_path, training_set):
+    short = tiny_train_config(steps=12, checkpoint_every=5, observe_every=4)
+    longer = dataclasses.replace(short, max_steps=18)
+    full = train("tacit", training_set, tmp_path / "full", config=longer, seed=1)
+    first = train("tacit", training_set, tmp_path / "ext", config=short, seed=1)
+    assert first.steps == 12
+    extended = train("tacit", training_set, tmp_path / "ext", config=longer, seed=1)
+    assert extended.resumed_from_step == 12 and extended.steps == 18
+    a = torch.load(full.checkpoint_path, weights_only=False)
+    b = torch.load(extended.checkpoint_path, weights_only=False)
+    assert a["step"] == b["step"] == 18
+    assert states_equal(a["model"], b["model"])
+    assert states_equal(a["ema"], b["ema"])
+    # a shorter budget than the checkpoint's step is refused, not silently restarted
+    with pytest.raises(CheckpointMismatch, match=r"setting 'max_steps': checkpoint is at step 18, run asks 12"):
+        train("tacit", training_set, tmp_path / "ext", config=short, seed=1)
+
+
+def test_changed_lr_is_refused_in_one_line_and_the_checkpoint_kept(tmp_path, training_set):
+    cfg = tiny_train_config(steps=2, checkpoint_every=1, observe_every=1)
+    r = train("a2_vt_fusion", training_set, tmp_path / "run", config=cfg, seed=1)
+    before = (tmp_path / "run" / CHECKPOINT_NAME).read_bytes()
+    changed = dataclasses.replace(cfg, lr=cfg.lr / 3)
+    with pytest.raises(CheckpointMismatch) as err:
+        train("a2_vt_fusion", training_set, tmp_path / "run", config=changed, seed=1)
+    msg = str(err.value)
+    assert msg == (f"checkpoint {r.checkpoint_path}: setting 'lr': checkpoint has {cfg.lr!r}, run asks {changed.lr!r}; "
+                   "set restart (settings.train_restart, TACIT_TRAIN_RESTART=1) to train from step 0")
+    assert (tmp_path / "run" / CHECKPOINT_NAME).read_bytes() == before
+    # changing only what RESUME_COMPATIBLE_FIELDS lists resumes
+    again = train("a2_vt_fusion", training_set, tmp_path / "run", config=dataclasses.replace(cfg, checkpoint_every=5,
+                                                                                            observe_every=2), seed=1)
+    assert again.resumed_from_step == 2 and set(RESUME_COMPATIBLE_FIELDS) >= {"checkpoint_every", "observe_every"}
+
+
+def test_checkpoint_write_errors_name_the_path(tmp_path, training_set, monkeypatch):
+    cfg = tiny_train_config(steps=2, checkpoint_every=1, observe_every=1)
+
+    def disk_full(obj, f, *a, **k):
+        raise RuntimeError("[enforce fail at inline_container.cc:672] . PytorchStreamWriter failed writing file data/0: "
+                           "file write failed")
+
+    monkeypatch.setattr(torch, "save", disk_full)
+    with pytest.raises(OSError) as err:
+        train("a1_dp3", training_set, tmp_path / "run", config=cfg, seed=1)
+    msg = str(err.value)
+    assert str(tmp_path / "run" / CHECKPOINT_NAME) in msg and "\n" not in msg and "file write failed" in msg
+
+    def read_only(obj, f, *a, **k):
+        raise OSError(30, "Read-only file system")
+
+    monkeypatch.setattr(torch, "save", read_only)
+    with pytest.raises(OSError, match=r"checkpoint .*checkpoint.pt: could not write it \(OSError: Read-only file system\)"):
+        train("a1_dp3", training_set, tmp_path / "run2", config=cfg, seed=1)
+    assert not any(p.name.startswith(".") for p in (tmp_path / "run2").iterdir())  # no temporary left behind
 
 
 def test_ema_warmup_and_loss_plot():
