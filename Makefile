@@ -23,8 +23,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e ".[test]"
 	@touch $(STAMP)
 
-$(DAGSTER_HOME)/dagster.yaml:
-	@mkdir -p $(DAGSTER_HOME) && printf 'telemetry:\n  enabled: false\n' > $@
+# instance config (telemetry off, run monitoring on): assets/instance.py
+$(DAGSTER_HOME)/dagster.yaml: assets/instance.py | $(STAMP)
+	$(BIN)/python -m assets.instance $@
 
 run: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all

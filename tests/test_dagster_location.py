@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from assets.instance import write_instance_yaml
+
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 
@@ -28,7 +30,7 @@ def _env(tmp_path) -> dict:
     env["DAGSTER_HOME"] = str(tmp_path / "dagster_home")
     env["TACIT_DATA_ROOT"] = str(tmp_path / "data")
     Path(env["DAGSTER_HOME"]).mkdir()
-    (Path(env["DAGSTER_HOME"]) / "dagster.yaml").write_text("telemetry:\n  enabled: false\n")
+    write_instance_yaml(Path(env["DAGSTER_HOME"]) / "dagster.yaml")
     return env
 
 

@@ -13,6 +13,8 @@ import pandas as pd
 import pytest
 import zarr
 
+from assets.instance import write_instance_yaml
+
 ROOT = Path(__file__).resolve().parents[1]
 DAGSTER = Path(sys.executable).parent / "dagster"
 
@@ -22,7 +24,7 @@ def env(tmp_path_factory):
     base = tmp_path_factory.mktemp("e2e")
     home = base / "dagster_home"
     home.mkdir()
-    (home / "dagster.yaml").write_text("telemetry:\n  enabled: false\n")
+    write_instance_yaml(home / "dagster.yaml")
     e = dict(os.environ, DAGSTER_HOME=str(home), TACIT_DATA_ROOT=str(base / "data"), TACIT_N_DEMOS="2",
              TACIT_REPORTS_DIR=str(base / "reports"), TACIT_TRAIN_MAX_STEPS="4", TACIT_EVAL_SESSIONS="1",
              TACIT_EVAL_TRIALS="1", TACIT_EVAL_HORIZON_S="1.5", TACIT_EVAL_WORKERS="1", OMP_NUM_THREADS="1")

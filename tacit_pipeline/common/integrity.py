@@ -83,8 +83,10 @@ class ChunkFault:
     frames: tuple[int, int] | None  # [start, stop) along axis 0 when the array has one
 
     def line(self, owner: str) -> str:
-        where = f"frames {self.frames[0]}-{self.frames[1] - 1}" if self.frames else f"chunk {self.chunk}"
-        return f"{owner}: array '{self.array}': chunk {self.chunk} ({where}) {self.problem}; expected the chunk the writer recorded"
+        if self.chunk == "zarr.json":
+            return f"{owner}: array '{self.array}': metadata zarr.json {self.problem}; expected the array the writer recorded"
+        where = f" (frames {self.frames[0]}-{self.frames[1] - 1})" if self.frames else ""
+        return f"{owner}: array '{self.array}': chunk {self.chunk}{where} {self.problem}; expected the chunk the writer recorded"
 
 
 def _frame_range(adir: Path, key: str) -> tuple[int, int] | None:

@@ -158,7 +158,7 @@ def check_structure(ctx: _Ctx) -> None:
             node = ctx.group[p]
         except KeyError:
             if p != "truth/objects":
-                ctx.fault(f"array '{p}'", "missing")
+                ctx.fault(f"array '{p}'", f"missing, expected a {np.dtype(DTYPES[p])} array (docs/data-format.md)")
             continue
         if not isinstance(node, zarr.Array):
             ctx.fault(f"array '{p}'", f"expected an array, found a {type(node).__name__}")
@@ -210,10 +210,17 @@ def check_integrity(ctx: _Ctx) -> None:
     if MANIFEST_ATTR not in ctx.attrs:
         ctx.fault(f"attribute '{MANIFEST_ATTR}'", f"missing, expected the writer's list of chunks (format_version {FORMAT_VERSION})")
         return
-    for f in chunk_faults(ctx.path, ctx.attrs[MANIFEST_ATTR]):
+    manifest = ctx.attrs[MANIFEST_ATTR]
+    if not (isinstance(manifest, dict) and isinstance(manifest.get("arrays"), dict)
+            and all(isinstance(c, dict) for c in manifest["arrays"].values())):
+        ctx.fault(f"attribute '{MANIFEST_ATTR}'", f"expected {{'version', 'arrays': {{array: {{chunk: [bytes, crc32]}}}}}}, "
+                  f"got a {type(manifest).__name__}")
+        ctx.good.clear()  # nothing can be trusted to be whole
+        return
+    for f in chunk_faults(ctx.path, manifest):
         ctx.report.faults.append(f.line(f"episode {ctx.name}"))
         ctx.good.pop(f.array, None)
-    recorded = ctx.attrs[MANIFEST_ATTR].get("arrays", {}) if isinstance(ctx.attrs[MANIFEST_ATTR], dict) else {}
+    recorded = manifest["arrays"]
     for p in list(ctx.good):
         if p not in recorded:
             ctx.fault(f"array '{p}'", f"expected in attribute '{MANIFEST_ATTR}' (its chunks are unrecorded)")
@@ -273,7 +280,7 @@ def _rigid_faults(ctx: _Ctx, p: str, max_translation: float) -> None:
         far += int((np.abs(M[:, :3, 3]) > max_translation).any(axis=1).sum())
     at = f", first at frame {frame}" if frame is not None else ""
     if bottom_bad:
-        ctx.fault(f"array '{p}'", f"expected bottom row [0, 0, 0, 1] in every 4x4 transform, found {bottom_bad} others")
+        ctx.fault(f"array '{p}'", f"expected bottom row [0, 0, 0, 1] in every 4x4 transform, found {bottom_bad} that differ")
     if worst > cfg.rotation_tol:
         ctx.fault(f"array '{p}'", f"expected proper rotations (R^T R = I, det R = +1), worst deviation {worst:.2e}{at} "
                   "(a reflection or a non-rigid matrix)")
@@ -309,7 +316,8 @@ def check_values(ctx: _Ctx) -> None:
         if not (0 < K[0, 2] < ctx.W and 0 < K[1, 2] < ctx.H):
             problems.append(f"principal point ({K[0, 2]:g}, {K[1, 2]:g}) outside the {ctx.W}x{ctx.H} image")
         if not (np.allclose(K[2], [0, 0, 1]) and K[1, 0] == 0 and K[0, 1] == 0):
-            problems.append(f"off-diagonal or last row {K[2].tolist()} (expected [0, 0, 1], no skew)")
+            problems.append(f"skew K[0,1]={K[0, 1]:g}, K[1,0]={K[1, 0]:g} and last row {K[2].tolist()} "
+                            "(expected 0, 0 and [0, 0, 1])")
         if problems:
             ctx.fault("array 'camera/intrinsics'", "expected a pinhole K, found " + "; ".join(problems))
     for p, reach in (("camera/extrinsic", cfg.max_translation), ("tactile/sensor_to_fingertip", cfg.max_mount_offset),
