@@ -52,9 +52,10 @@ def _array_dirs(store: Path) -> list[Path]:
     return out
 
 
-def record_chunks(store: str | os.PathLike) -> dict:
-    """``{"version", "arrays": {array path: {chunk key: [bytes, crc32]}}}`` of every chunk
-    file under ``store`` (keys relative to the array, e.g. ``c/0/0/0``)."""
+def record_chunks(store: str | os.PathLike, time_axes: dict[str, int] | None = None) -> dict:
+    """``{"version", "arrays": {array path: {chunk key: [bytes, crc32]}}, "time_axis": {array
+    path: axis}}`` of every chunk file under ``store`` (keys relative to the array, e.g.
+    ``c/0/0/0``); ``time_axes`` names the frame axis of the arrays that have one."""
     store = Path(store)
     arrays = {}
     for adir in _array_dirs(store):
@@ -63,14 +64,14 @@ def record_chunks(store: str | os.PathLike) -> dict:
             if f.is_file() and f.name != "zarr.json":
                 chunks[f.relative_to(adir).as_posix()] = [f.stat().st_size, _file_crc(f)]
         arrays[adir.relative_to(store).as_posix()] = chunks
-    return {"version": MANIFEST_VERSION, "arrays": arrays}
+    return {"version": MANIFEST_VERSION, "arrays": arrays, "time_axis": dict(time_axes or {})}
 
 
-def write_manifest(store: str | os.PathLike) -> dict:
+def write_manifest(store: str | os.PathLike, time_axes: dict[str, int] | None = None) -> dict:
     """Record the chunks of a freshly written store in its root attribute ``chunk_manifest``."""
     import zarr
 
-    manifest = record_chunks(store)
+    manifest = record_chunks(store, time_axes)
     zarr.open_group(str(store), mode="r+").attrs[MANIFEST_ATTR] = manifest
     return manifest
 
@@ -89,18 +90,19 @@ class ChunkFault:
         return f"{owner}: array '{self.array}': chunk {self.chunk}{where} {self.problem}; expected the chunk the writer recorded"
 
 
-def _frame_range(adir: Path, key: str) -> tuple[int, int] | None:
+def _frame_range(adir: Path, key: str, axis: int | None) -> tuple[int, int] | None:
+    """[start, stop) frames of chunk ``key`` along the array's frame ``axis`` (None: no frames)."""
+    if axis is None:
+        return None
     try:
         meta = json.loads((adir / "zarr.json").read_text())
-        shape = meta["shape"]
-        chunk0 = meta["chunk_grid"]["configuration"]["chunk_shape"][0]
-        index0 = int(key.split("/")[1])
+        length = int(meta["shape"][axis])
+        step = int(meta["chunk_grid"]["configuration"]["chunk_shape"][axis])
+        index = int(key.split("/")[1 + axis])
     except (OSError, ValueError, KeyError, IndexError, TypeError):
         return None
-    if not shape:
-        return None
-    start = index0 * int(chunk0)
-    return start, min(start + int(chunk0), int(shape[0]))
+    start = index * step
+    return start, min(start + step, length)
 
 
 def chunk_faults(store: str | os.PathLike, manifest: dict | None) -> list[ChunkFault]:
@@ -109,6 +111,7 @@ def chunk_faults(store: str | os.PathLike, manifest: dict | None) -> list[ChunkF
     if not isinstance(manifest, dict) or not isinstance(manifest.get("arrays"), dict):
         return [ChunkFault("<root>", "-", f"attribute '{MANIFEST_ATTR}' malformed", None)]
     faults = []
+    axes = manifest.get("time_axis", {}) if isinstance(manifest.get("time_axis", {}), dict) else {}
     for array, chunks in sorted(manifest["arrays"].items()):
         adir = store / array
         if not (adir / "zarr.json").is_file():
@@ -117,15 +120,15 @@ def chunk_faults(store: str | os.PathLike, manifest: dict | None) -> list[ChunkF
         for key, (size, crc) in sorted(chunks.items()):
             f = adir / key
             if not f.is_file():
-                faults.append(ChunkFault(array, key, "missing", _frame_range(adir, key)))
+                faults.append(ChunkFault(array, key, "missing", _frame_range(adir, key, axes.get(array))))
                 continue
             actual = f.stat().st_size
             if actual != size:
                 faults.append(ChunkFault(array, key, f"truncated or padded ({actual} bytes, recorded {size})",
-                                         _frame_range(adir, key)))
+                                         _frame_range(adir, key, axes.get(array))))
             elif _file_crc(f) != crc:
                 faults.append(ChunkFault(array, key, "modified (CRC-32 differs from the recorded one)",
-                                         _frame_range(adir, key)))
+                                         _frame_range(adir, key, axes.get(array))))
     return faults
 
 

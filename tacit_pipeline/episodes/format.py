@@ -187,7 +187,7 @@ def write_episode(root: str | os.PathLike, ep: Episode) -> Path:
                 z.attrs["depth_scale"] = float(ep.depth_scale)
             if path == "truth/objects":
                 z.attrs["names"] = list(ep.object_names)
-        write_manifest(tmp)
+        write_manifest(tmp, {p: 0 for p in TIME_ARRAYS if getattr(ep, ARRAYS[p]) is not None})
 
     return atomic_dir_write(episode_path(root, ep.episode_id), _write)
 

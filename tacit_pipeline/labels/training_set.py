@@ -43,6 +43,11 @@ _PER_HAND_TIME = {"valid", "counts", "area", "selected", "centroids", "index", "
                   "tacit_target", "aligned_peak", "contact_mask", "contact_target", "contact_index"}
 
 
+def _time_axis(name: str) -> int | None:
+    """Frame axis of a label-store array (per-hand arrays are (arms, T, ...))."""
+    return 1 if name in _PER_HAND_TIME else (None if name == "low_peak_count" else 0)
+
+
 def _put(group, name: str, value: np.ndarray, time_axis: int | None, chunk_frames: int) -> None:
     value = np.ascontiguousarray(value)
     chunks = [max(1, s) for s in value.shape]
@@ -130,7 +135,7 @@ def write_training_set(
                 arrays[key][start : start + lb.n_frames] = values[key]
             start += lb.n_frames
         _put(root.create_group("meta"), "episode_ends", ends, None, chunk_frames)
-        write_manifest(tmp)
+        write_manifest(tmp, {f"data/{key}": 0 for key in DATA_KEYS})
 
     return fmt.atomic_dir_write(Path(path), _write)
 
@@ -162,12 +167,13 @@ def write_labels_store(path: str | os.PathLike, labels: list[EpisodeLabels], chu
             g.attrs.update({"episode_id": lb.episode_id, "task": lb.task, "fps": float(lb.fps), "arms": int(lb.arms),
                             "n_frames": int(lb.n_frames)})
             for name in _LABEL_ARRAYS:
-                _put(g, name, np.asarray(getattr(lb, name)), 1 if name in _PER_HAND_TIME else (None if name == "low_peak_count" else 0), chunk_frames)
+                _put(g, name, np.asarray(getattr(lb, name)), _time_axis(name), chunk_frames)
             for arm in range(lb.arms):
                 ev = np.asarray([[e.start, e.stop] for e in lb.events[arm]], dtype=np.int64).reshape(-1, 2)
                 _put(g, f"events_h{arm}", ev, None, chunk_frames)
                 _put(g, f"onset_centroids_h{arm}", np.asarray(lb.onset_centroids[arm], dtype=np.float64).reshape(-1, 3), None, chunk_frames)
-        write_manifest(tmp)
+        write_manifest(tmp, {f"{lb.episode_id}/{name}": _time_axis(name) for lb in labels for name in _LABEL_ARRAYS
+                             if _time_axis(name) is not None})
 
     return fmt.atomic_dir_write(Path(path), _write)
 
