@@ -18,6 +18,7 @@ def run(roots) -> dict:
     from assets.labels import observation_config
     from assets.resources import TacitSettings
     from tacit_pipeline.episodes.format import list_episodes, read_episode
+    from tacit_pipeline.episodes.validate import gate_episodes
     from tacit_pipeline.labels.observation import episode_labels
     from tacit_pipeline.sim.config import SimConfig
     from tacit_pipeline.sim.tasks import surface_distance
@@ -27,7 +28,10 @@ def run(roots) -> dict:
     out = {}
     for root in roots:
         dist, events, retained, total, task = [], [], 0, 0, None
-        for p in list_episodes(root):
+        gate = gate_episodes(list_episodes(root))  # the validation gate every reader of raw episodes passes
+        for line in gate.fault_lines():
+            print(f"[labels] skipped: {line}")
+        for p in gate.passed:
             ep = read_episode(p)
             task = ep.task
             lb = episode_labels(ep, cfg)
