@@ -37,6 +37,9 @@ class TacitSettings(dg.ConfigurableResource):
     # cells; SPEC §3: 5 for robot-like data (ours, 20 Hz sim), 20 at paper sim scale
     theta_on: float = EventConfig.theta_on
     train_max_steps: int = int(os.environ.get("TACIT_TRAIN_MAX_STEPS", "0"))  # 0: the profile's budget
+    train_checkpoint_every: int = int(os.environ.get("TACIT_TRAIN_CHECKPOINT_EVERY", "0"))  # steps; 0: the profile's
+    # ignore a checkpoint of other settings and train from step 0
+    train_restart: bool = os.environ.get("TACIT_TRAIN_RESTART", "0").lower() in ("1", "true", "yes")
     observe_every: int = 50  # training steps per context.log line / AssetObservation
     eval_workers: int = int(os.environ.get("TACIT_EVAL_WORKERS", "2"))  # parallel sessions (one core each)
     eval_sessions: int = int(os.environ.get("TACIT_EVAL_SESSIONS", "3"))  # paper: three sessions

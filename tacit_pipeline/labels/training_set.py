@@ -9,7 +9,9 @@ attribute ``observation`` as in the training set. ``read_observation_record`` re
 either store (the policy side reads the training set with ``policies.dataset``).
 
 Both are written atomically (``format.atomic_dir_write``), chunked along time, and are
-byte-for-byte identical for identical inputs.
+byte-for-byte identical for identical inputs. Every chunk is checksummed (zstd content
+checksum + CRC-32C codec) and listed in the root attribute ``chunk_manifest``; the readers
+refuse a store with a missing or truncated chunk, naming the array and the frames.
 """
 from __future__ import annotations
 
@@ -21,6 +23,8 @@ from typing import Any
 import numpy as np
 import zarr
 
+from tacit_pipeline.common.atomic import ensure_dir_store
+from tacit_pipeline.common.integrity import ARRAY_CONFIG, checksum_compressors, verify_store, write_manifest
 from tacit_pipeline.episodes import format as fmt
 from tacit_pipeline.labels.contact import ContactEvent
 from tacit_pipeline.labels.observation import EpisodeLabels
@@ -45,12 +49,18 @@ _PER_HAND_TIME = {"valid", "counts", "area", "selected", "centroids", "index", "
                   "tacit_target", "aligned_peak", "contact_mask", "contact_target", "contact_index"}
 
 
+def _time_axis(name: str) -> int | None:
+    """Frame axis of a label-store array (per-hand arrays are (arms, T, ...))."""
+    return 1 if name in _PER_HAND_TIME else (None if name == "low_peak_count" else 0)
+
+
 def _put(group, name: str, value: np.ndarray, time_axis: int | None, chunk_frames: int) -> None:
     value = np.ascontiguousarray(value)
     chunks = [max(1, s) for s in value.shape]
     if time_axis is not None and value.ndim:
         chunks[time_axis] = max(1, min(chunk_frames, value.shape[time_axis]))
-    z = group.create_array(name, shape=value.shape, dtype=value.dtype, chunks=tuple(chunks))
+    z = group.create_array(name, shape=value.shape, dtype=value.dtype, chunks=tuple(chunks),
+                           compressors=checksum_compressors(), config=ARRAY_CONFIG)
     if value.size:
         z[...] = value
 
@@ -132,7 +142,8 @@ def write_training_set(
         for key in DATA_KEYS:  # preallocated, filled one episode at a time (bounded memory)
             shape = (total,) + sample[key].shape[1:]
             chunks = (max(1, min(chunk_frames, total)),) + tuple(max(1, n) for n in shape[1:])
-            arrays[key] = data.create_array(key, shape=shape, dtype=sample[key].dtype, chunks=chunks)
+            arrays[key] = data.create_array(key, shape=shape, dtype=sample[key].dtype, chunks=chunks,
+                                            compressors=checksum_compressors(), config=ARRAY_CONFIG)
         start = 0
         for i, lb in enumerate(labels):
             values = _episode_arrays(lb, None if episodes is None else episodes[i])
@@ -148,6 +159,8 @@ def write_training_set(
             truth = np.concatenate([np.asarray(o, dtype=np.float32) for o in object_positions])
             _put(data, TRUTH_KEY, truth, 0, chunk_frames)
         _put(root.create_group("meta"), "episode_ends", ends, None, chunk_frames)
+        keys = DATA_KEYS + ((TRUTH_KEY,) if object_positions is not None else ())
+        write_manifest(tmp, {f"data/{key}": 0 for key in keys})
 
     return fmt.atomic_dir_write(Path(path), _write)
 
@@ -170,7 +183,7 @@ def read_object_truth(episode_paths: list, episode_ids: list[str]) -> list[np.nd
 def read_observation_record(path: str | os.PathLike) -> dict | None:
     """The ``observation`` attribute (an ``observation_record``) of a label store or a
     training set; None for stores written before it was recorded."""
-    root = zarr.open_group(str(path), mode="r")
+    root = zarr.open_group(str(ensure_dir_store(path)), mode="r")
     fmt_name = root.attrs.get("format")
     if fmt_name not in (TRAINING_SET_FORMAT, LABELS_FORMAT):
         raise ValueError(f"store {path}: attribute 'format': expected {TRAINING_SET_FORMAT!r} or {LABELS_FORMAT!r}, "
@@ -199,24 +212,26 @@ def write_labels_store(path: str | os.PathLike, labels: list[EpisodeLabels], chu
             g.attrs.update({"episode_id": lb.episode_id, "task": lb.task, "fps": float(lb.fps), "arms": int(lb.arms),
                             "n_frames": int(lb.n_frames)})
             for name in _LABEL_ARRAYS:
-                _put(g, name, np.asarray(getattr(lb, name)),
-                     1 if name in _PER_HAND_TIME else (None if name == "low_peak_count" else 0), chunk_frames)
+                _put(g, name, np.asarray(getattr(lb, name)), _time_axis(name), chunk_frames)
             for arm in range(lb.arms):
                 ev = np.asarray([[e.start, e.stop] for e in lb.events[arm]], dtype=np.int64).reshape(-1, 2)
                 _put(g, f"events_h{arm}", ev, None, chunk_frames)
                 _put(g, f"onset_centroids_h{arm}", np.asarray(lb.onset_centroids[arm], dtype=np.float64).reshape(-1, 3),
                      None, chunk_frames)
+        write_manifest(tmp, {f"{lb.episode_id}/{name}": _time_axis(name) for lb in labels for name in _LABEL_ARRAYS
+                             if _time_axis(name) is not None})
 
     return fmt.atomic_dir_write(Path(path), _write)
 
 
 def read_labels_store(path: str | os.PathLike) -> list[EpisodeLabels]:
     """The ``EpisodeLabels`` of a label store, in written order."""
-    root = zarr.open_group(str(path), mode="r")
+    root = zarr.open_group(str(ensure_dir_store(path)), mode="r")
     attrs = dict(root.attrs)
     if attrs.get("format") != LABELS_FORMAT:
         raise ValueError(f"label store {path}: attribute 'format': expected {LABELS_FORMAT!r}, got "
                          f"{attrs.get('format')!r}")
+    verify_store(path, f"label store {path}", attrs)
     out = []
     for eid in attrs["episode_ids"]:
         g = root[eid]
