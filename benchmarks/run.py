@@ -25,6 +25,11 @@ def main(argv: list[str] | None = None) -> int:
             r = bench_sim.run(task, seed=i, out=work / "raw")
             results[f"sim_{task}"] = r
             episodes.append(Path(r["path"]))
+    if "sim" in which:
+        from . import expert_replay
+
+        # the two episodes just simulated, replayed open loop (a few seconds each)
+        results["expert_replay"] = expert_replay.run([work / "raw"])
     if "labels" in which:
         from assets.labels import observation_config
         from assets.resources import TacitSettings

@@ -1,0 +1,73 @@
+"""Expert replay (issue 8 item 2) and closed loop from a demonstration's start, on one
+scripted demonstration per task (Paper §IV-B scripted experts)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tacit_pipeline.episodes.format import read_episode, write_episode
+from tacit_pipeline.sim.camera import CameraConfig
+from tacit_pipeline.sim.config import SimConfig
+from tacit_pipeline.sim.expert import generate_demo
+from tacit_pipeline.sim.replay import REPLAY_ARRAYS, replay_episode, small_camera
+
+# Tolerances of a replay from the stored episode. MuJoCo is bit-exact given the same float64
+# actions (test_replay_is_deterministic_and_camera_free), but the format stores actions as
+# float32 (rounding ~6e-8 relative) while the expert drove the env with float64 targets; the
+# contact dynamics amplify that to ~1e-6 rad (ball) and ~4e-5 rad (peg) on these demos.
+# 1e-3 rad is ~0.5 mm at the 0.5 m arm lever: far below any grasp-relevant scale, far above
+# the float32 drift.
+JOINT_TOL_RAD = 1e-3
+POSITION_TOL_MM = 1.0
+
+
+def small_config() -> SimConfig:
+    return SimConfig(camera=CameraConfig(width=64, height=36))
+
+
+@pytest.fixture(scope="module", params=[("ball", 0, 11), ("peg", 1, 13)], ids=lambda p: p[0])
+def stored_demo(request, tmp_path_factory):
+    """A scripted demonstration written and read back (float32 actions and state, as stored)."""
+    task, placement, seed = request.param
+    ep = generate_demo(task, placement, seed, small_config())
+    path = write_episode(tmp_path_factory.mktemp(task), ep)
+    return read_episode(path, arrays=REPLAY_ARRAYS | {"camera/depth"})
+
+
+def test_replay_reproduces_outcome_joints_palm_and_object(stored_demo):
+    ep = stored_demo
+    r = replay_episode(ep)
+    assert r.recorded_success is True and r.replayed_success is True and r.outcome_matches
+    assert r.n_frames == ep.n_frames and r.joint_error.shape == r.palm_error_mm.shape == (ep.n_frames,)
+    # frame 0 is the reset frame: same placement, seed and settling, stored as float32
+    assert r.joint_error[0] == 0.0
+    assert r.joint_error_max_rad < JOINT_TOL_RAD
+    assert r.palm_error_max_mm < POSITION_TOL_MM and r.object_error_final_mm < POSITION_TOL_MM
+
+
+def test_replay_is_deterministic_and_camera_free(stored_demo):
+    """Two replays are bit-identical, and the camera resolution does not enter the physics
+    (so the benchmark may replay with a small camera)."""
+    a = replay_episode(stored_demo)
+    b = replay_episode(stored_demo, small_camera(width=16, height=9))
+    assert np.array_equal(a.joint_error, b.joint_error) and np.array_equal(a.palm_error_mm, b.palm_error_mm)
+    assert a.object_error_final_mm == b.object_error_final_mm
+
+
+def test_replay_detects_a_wrong_seed(stored_demo):
+    """A replay from another seed starts the object elsewhere (placement jitter): the
+    comparison must see it."""
+    ep = stored_demo
+    ep_wrong = type(ep)(**{**ep.__dict__, "attrs": {**ep.attrs, "seed": int(ep.attrs["seed"]) + 1}})
+    r = replay_episode(ep_wrong)
+    assert r.joint_error_max_rad > JOINT_TOL_RAD and r.object_error_final_mm > POSITION_TOL_MM
+
+
+def test_replay_bad_input_names_episode_and_field(stored_demo):
+    ep = stored_demo
+    heldout = type(ep)(**{**ep.__dict__, "placement": -1})
+    with pytest.raises(ValueError, match=f"episode {ep.episode_id}: field 'placement'"):
+        replay_episode(heldout)
+    robot = type(ep)(**{**ep.__dict__, "source": "robot"})
+    with pytest.raises(ValueError, match=f"episode {ep.episode_id}: attribute 'seed'"):
+        replay_episode(robot)
