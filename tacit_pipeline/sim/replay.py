@@ -57,13 +57,18 @@ class ReplayResult:
                 if f.name not in ("joint_error", "palm_error_mm")} | {"outcome_matches": self.outcome_matches}
 
 
-def replay_config(ep: Episode, config: SimConfig | None = None) -> SimConfig:
-    """The simulator config of a replay: ``config`` (default ``SimConfig()``) with the camera
-    resolution of the recording (the camera does not enter the physics; matching it keeps
-    replayed frames comparable with recorded ones)."""
-    cfg = dataclasses.replace(config) if config is not None else SimConfig()
-    if ep.depth.ndim == 3 and ep.depth.shape[0] > 0 and config is None:
-        cfg.camera = dataclasses.replace(cfg.camera, width=int(ep.depth.shape[2]), height=int(ep.depth.shape[1]))
+def replay_config(ep: Episode, config: SimConfig | None = None, image_shape: tuple[int, int] | None = None) -> SimConfig:
+    """The simulator config of a replay: ``config`` if given, else ``SimConfig()`` with the
+    camera resolution of the recording (``image_shape`` (H, W), else the shape of
+    ``ep.depth`` when it was read). The camera does not enter the physics; matching it keeps
+    replayed frames, and the clouds a policy sees, the recording's."""
+    if config is not None:
+        return config
+    cfg = SimConfig()
+    if image_shape is None and ep.depth.ndim == 3 and ep.depth.shape[0] > 0:
+        image_shape = ep.depth.shape[1:]
+    if image_shape is not None:
+        cfg.camera = dataclasses.replace(cfg.camera, width=int(image_shape[1]), height=int(image_shape[0]))
     return cfg
 
 
