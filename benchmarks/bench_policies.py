@@ -6,6 +6,15 @@ Figures:
                          goal: TACIT's step cost <= 1.05 x A2's.
   replan_ms            - latency of one replan (encode + 10 DDIM steps, batch 1) of the
                          given profile (goal <= 50 ms on the 2-core CPU) and of the paper profile.
+  step_options         - one A1 and one TACIT training step (batch 16) of the eager fp32
+                         baseline beside each speed option (issue 8 item 4), side by side:
+                         ms/step (min and median over interleaved rounds), the ratio to the
+                         baseline, and the loss after the same steps relative to the baseline's
+                         (0 = bit-identical). Options: ``pointnet_pool="max"`` (PolicyConfig),
+                         ``autocast_bf16`` (TrainConfig), both, and (A1 only) the baseline at
+                         2 torch threads (on this shared 2-core machine 1 thread is the regime
+                         of ``make run``). torch.compile is not among them: on this CPU it took
+                         about 3 min to compile an A1 step and ran it slower than eager.
 Timed rounds alternate between the two policies; step cost is the minimum over rounds (the
 median is reported beside it), replan latency the median.
 
@@ -101,6 +110,83 @@ def train_step_seconds(names: tuple[str, ...], profile: str, device: torch.devic
     return {name: {"min": min(v), "median": statistics.median(v)} for name, v in times.items()}
 
 
+# name -> (PolicyConfig changes, bf16 autocast, torch threads); "baseline" is the eager fp32 step
+STEP_OPTIONS: dict[str, tuple[dict, bool, int]] = {
+    "baseline": ({}, False, 1),
+    "max_pool": ({"pointnet_pool": "max"}, False, 1),
+    "bf16": ({}, True, 1),
+    "max_pool+bf16": ({"pointnet_pool": "max"}, True, 1),
+    "baseline@2threads": ({}, False, 2),
+}
+
+
+def step_options(names: tuple[str, ...] = ("a1_dp3", "tacit"), options: tuple[str, ...] = tuple(STEP_OPTIONS),
+                 profile: str = "cpu", batch_size: int = 16, steps: int = 2, rounds: int = 5) -> dict:
+    """ms per training step of each (policy, option), rounds interleaved (order alternating),
+    same batch and seeds; min and median over rounds, ratio to the baseline, and the relative
+    loss difference from the baseline after the same sequence of steps. CPU only."""
+    import dataclasses
+
+    from policies.config import policy_config
+    from policies.policy import VisuotactileDiffusionPolicy
+
+    device = torch.device("cpu")
+    batch = synthetic_batch("tacit", profile, batch_size)
+    stats = _stats(batch)
+    runs = {}
+    for i, name in enumerate(names):
+        for opt_name in options:
+            changes, _, threads = STEP_OPTIONS[opt_name]
+            if threads != 1 and i > 0:
+                continue  # the thread-count comparison on the first policy only (it is the slowest row)
+            torch.manual_seed(0)
+            p = VisuotactileDiffusionPolicy(dataclasses.replace(policy_config(name, profile, 1), **changes))
+            p.set_normalizer(stats)
+            runs[(name, opt_name)] = (p, torch.optim.Adam(p.parameters(), lr=1e-4), [])
+    threads0 = torch.get_num_threads()
+
+    def step(key, k: int) -> float:
+        p, opt, losses = runs[key]
+        _, bf16, threads = STEP_OPTIONS[key[1]]
+        torch.set_num_threads(threads)
+        g = torch.Generator().manual_seed(0)
+        t0 = time.perf_counter()
+        for _ in range(k):
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                loss = p.compute_loss(batch, generator=g)["loss"]
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+        return (time.perf_counter() - t0) / k
+
+    try:
+        for key in runs:
+            step(key, 1)  # warm-up (same for every option, so the loss sequences stay comparable)
+        times = {key: [] for key in runs}
+        for r in range(rounds):
+            for key in (list(runs) if r % 2 == 0 else list(reversed(list(runs)))):
+                times[key].append(step(key, steps))
+    finally:
+        torch.set_num_threads(threads0)
+    out = {}
+    for name in names:
+        base = times[(name, "baseline")] if (name, "baseline") in times else None
+        base_loss = runs[(name, "baseline")][2][-1] if base else None
+        for opt_name in options:
+            if (name, opt_name) not in times:
+                continue
+            v = times[(name, opt_name)]
+            row = {"min_ms": 1e3 * min(v), "median_ms": 1e3 * statistics.median(v),
+                   "threads": STEP_OPTIONS[opt_name][2], "final_loss": runs[(name, opt_name)][2][-1]}
+            if base:
+                row["speedup_min"] = min(base) / min(v)
+                row["speedup_median"] = statistics.median(base) / statistics.median(v)
+                row["loss_rel_diff"] = abs(row["final_loss"] - base_loss) / abs(base_loss)
+            out[f"{name}/{opt_name}"] = row
+    return out
+
+
 def replan_ms(profile: str, device: torch.device, reps: int = 10, name: str = "tacit") -> float:
     """Median milliseconds of one ``predict_action`` (encode + DDIM steps) at batch 1."""
     batch = synthetic_batch(name, profile, 1)
@@ -136,6 +222,8 @@ def run(profile: str = "cpu", device: str = "auto", paper_reps: int = 3) -> dict
     }
     if profile != "paper":
         result["replan_ms_paper"] = replan_ms("paper", dev, reps=paper_reps)
+    if dev.type == "cpu":
+        result["step_options"] = step_options(profile=profile)
     print(f"policies on {result['device']} ({result['threads']} threads), profile {profile}, batch {bs}:")
     for k, v in result["train_samples_per_s"].items():
         print(f"  train {k:<14} {v:8.1f} samples/s  ({sec[k] * 1e3:.1f} ms/step min, "
@@ -144,6 +232,12 @@ def run(profile: str = "cpu", device: str = "auto", paper_reps: int = 3) -> dict
           f"{result['tacit_over_a2_step_cost_median']:.3f} median-based  (goal <= 1.05)")
     for key in (k for k in result if k.startswith("replan_ms")):
         print(f"  {key:<22} {result[key]:8.1f} ms  (batch 1, 10 DDIM steps)")
+    if "step_options" in result:
+        print(f"  training-step options (batch {bs}; ratio = baseline / option; loss after the same steps vs baseline):")
+        for key, r in result["step_options"].items():
+            print(f"    {key:<28} {r['min_ms']:7.1f} ms min {r['median_ms']:7.1f} median  x{r.get('speedup_min', 1):.2f} "
+                  f"min-based x{r.get('speedup_median', 1):.2f} median-based  loss rel diff {r.get('loss_rel_diff', 0):.1e}"
+                  f"  ({r['threads']} thread{'s' if r['threads'] > 1 else ''})")
     return result
 
 

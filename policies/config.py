@@ -78,6 +78,8 @@ class PolicyConfig:
     prediction_type: str = "sample"
     # --- normaliser ---
     norm_eps: float = 1e-4  # ranges below this are treated as constant
+    # --- speed of a step (issue 8 item 4; ours) ---
+    pointnet_pool: str = "amax"  # "max": DP3's torch.max pooling, same forward, cheaper backward (pointnet.py)
 
     @property
     def state_dim(self) -> int:
@@ -144,6 +146,8 @@ class TrainConfig:
     checkpoint_every: int = 5000  # steps; a killed run loses at most this many
     observe_every: int = 100  # steps per loss-history record / log call
     max_steps: int | None = None  # overrides epochs x batches_per_epoch when set
+    # --- speed of a step (issue 8 item 4; ours, opt-in: changes the numerics) ---
+    autocast_bf16: bool = False  # forward + loss under torch.autocast(bfloat16) (AMX-BF16 CPUs, CUDA)
 
     @property
     def total_steps(self) -> int:

@@ -40,7 +40,7 @@ class VisuotactileDiffusionPolicy(nn.Module):
         self.config = config.validate()
         c = self.config
         self.normalizer = Normalizer(field_dims(c.state_dim, c.action_dim), eps=c.norm_eps)
-        self.encoder = PointNetEncoder(c.point_channels, c.pointnet_hidden, c.encoder_dim)
+        self.encoder = PointNetEncoder(c.point_channels, c.pointnet_hidden, c.encoder_dim, c.pointnet_pool)
         self.heads = nn.ModuleList(
             [AttentionHead(c.point_channels, c.attn_hidden, c.attn_summary_dim, c.attn_feature_dim, c.attn_temperature)
              for _ in range(c.arms)] if c.use_attention else [])

@@ -182,7 +182,8 @@ def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg,
     t0 = time.perf_counter()
     for step_idx in range(step, total):
         batch = sampler.batch(step_idx, dev)
-        losses = policy.compute_loss(batch, generator=step_generator(seed, step_idx, dev))
+        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=cfg.autocast_bf16):
+            losses = policy.compute_loss(batch, generator=step_generator(seed, step_idx, dev))
         opt.zero_grad(set_to_none=True)
         losses["loss"].backward()
         opt.step()
