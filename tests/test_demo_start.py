@@ -15,7 +15,7 @@ from tacit_pipeline.sim.env import SimEnv
 from tacit_pipeline.sim.expert import generate_demo
 from tacit_pipeline.sim.robot import home_q
 
-POSITION_TOL_MM = 1.0  # float32-stored actions replay to ~1e-4 mm (test_sim_replay); 1 mm is far above that
+POSITION_TOL_MM = 1.0  # palm: float32-stored actions replay to <= 0.05 mm (test_sim_replay); 1 mm is far above that
 
 
 def small_config() -> SimConfig:

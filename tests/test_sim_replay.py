@@ -13,12 +13,15 @@ from tacit_pipeline.sim.replay import REPLAY_ARRAYS, replay_episode, small_camer
 
 # Tolerances of a replay from the stored episode. MuJoCo is bit-exact given the same float64
 # actions (test_replay_is_deterministic_and_camera_free), but the format stores actions as
-# float32 (rounding ~6e-8 relative) while the expert drove the env with float64 targets; the
-# contact dynamics amplify that to ~1e-6 rad (ball) and ~4e-5 rad (peg) on these demos.
-# 1e-3 rad is ~0.5 mm at the 0.5 m arm lever: far below any grasp-relevant scale, far above
-# the float32 drift.
-JOINT_TOL_RAD = 1e-3
-POSITION_TOL_MM = 1.0
+# float32 (rounding ~6e-8 relative) while the expert drove the env with float64 targets, and
+# contact amplifies that. Measured on the 20 demonstrations of the make-run schedule
+# (benchmarks.expert_replay): joints <= 3.9e-3 rad (peg, fingers on the peg), palm <= 0.05 mm,
+# final object <= 1.2 mm, every outcome reproduced. The tolerances below sit 2.5-20x above
+# that and far below what a wrong start gives (another seed: object 2-11 mm off at frame 0,
+# joints 0.01-1 rad off) or what the task resolves (150 mm reach radius, 180 mm basket).
+JOINT_TOL_RAD = 1e-2
+PALM_TOL_MM = 1.0
+OBJECT_TOL_MM = 5.0
 
 
 def small_config() -> SimConfig:
@@ -42,7 +45,8 @@ def test_replay_reproduces_outcome_joints_palm_and_object(stored_demo):
     # frame 0 is the reset frame: same placement, seed and settling, stored as float32
     assert r.joint_error[0] == 0.0
     assert r.joint_error_max_rad < JOINT_TOL_RAD
-    assert r.palm_error_max_mm < POSITION_TOL_MM and r.object_error_final_mm < POSITION_TOL_MM
+    assert r.palm_error_max_mm < PALM_TOL_MM and r.object_error_final_mm < OBJECT_TOL_MM
+    assert r.object_error_mm.shape == (ep.n_frames,) and r.object_error_mm[0] < 1e-3  # same settled reset
 
 
 def test_replay_is_deterministic_and_camera_free(stored_demo):
@@ -51,16 +55,16 @@ def test_replay_is_deterministic_and_camera_free(stored_demo):
     a = replay_episode(stored_demo)
     b = replay_episode(stored_demo, small_camera(width=16, height=9))
     assert np.array_equal(a.joint_error, b.joint_error) and np.array_equal(a.palm_error_mm, b.palm_error_mm)
-    assert a.object_error_final_mm == b.object_error_final_mm
+    assert np.array_equal(a.object_error_mm, b.object_error_mm)
 
 
 def test_replay_detects_a_wrong_seed(stored_demo):
-    """A replay from another seed starts the object elsewhere (placement jitter): the
-    comparison must see it."""
+    """A replay from another seed starts the object elsewhere (seeded placement jitter,
+    +-6 mm per axis): the comparison must see it from frame 0."""
     ep = stored_demo
     ep_wrong = type(ep)(**{**ep.__dict__, "attrs": {**ep.attrs, "seed": int(ep.attrs["seed"]) + 1}})
     r = replay_episode(ep_wrong)
-    assert r.joint_error_max_rad > JOINT_TOL_RAD and r.object_error_final_mm > POSITION_TOL_MM
+    assert r.object_error_mm[0] > 1.0  # 5.6 mm (ball), 5.9 mm (peg) for these demos
 
 
 def test_replay_bad_input_names_episode_and_field(stored_demo):

@@ -46,6 +46,7 @@ class ReplayResult:
     replayed_success: bool
     joint_error: np.ndarray  # (T,) per-frame max over joints (rad)
     palm_error_mm: np.ndarray  # (T,) per-frame palm distance (mm)
+    object_error_mm: np.ndarray  # (T,) per-frame object-position distance (mm)
 
     @property
     def outcome_matches(self) -> bool:
@@ -54,7 +55,7 @@ class ReplayResult:
     def row(self) -> dict:
         """The scalar fields (a table row)."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-                if f.name not in ("joint_error", "palm_error_mm")} | {"outcome_matches": self.outcome_matches}
+                if f.name not in ("joint_error", "palm_error_mm", "object_error_mm")} | {"outcome_matches": self.outcome_matches}
 
 
 def replay_config(ep: Episode, config: SimConfig | None = None, image_shape: tuple[int, int] | None = None) -> SimConfig:
@@ -114,13 +115,13 @@ def replay_episode(ep: Episode, config: SimConfig | None = None, xy=None) -> Rep
     q, palm, obj = np.stack(q), np.stack(palm), np.stack(obj)
     joint_error = np.abs(q.astype(np.float64) - np.asarray(ep.state, np.float64)).max(axis=1)
     palm_mm = 1e3 * np.linalg.norm(palm - np.asarray(ep.palm_pose, np.float64)[:, 0, :3, 3], axis=1)
-    obj_mm = 1e3 * float(np.linalg.norm(obj[-1] - np.asarray(ep.objects, np.float64)[-1, 0, :3]))
+    obj_mm = 1e3 * np.linalg.norm(obj - np.asarray(ep.objects, np.float64)[:, 0, :3], axis=1)
     return ReplayResult(
         episode_id=ep.episode_id, task=ep.task, placement=int(ep.placement), seed=seed, n_frames=T,
         joint_error_max_rad=float(joint_error.max()), joint_error_final_rad=float(joint_error[-1]),
         palm_error_max_mm=float(palm_mm.max()), palm_error_final_mm=float(palm_mm[-1]),
-        object_error_final_mm=obj_mm, recorded_success=bool(ep.attrs.get("success", False)),
-        replayed_success=bool(env.success()), joint_error=joint_error, palm_error_mm=palm_mm)
+        object_error_final_mm=float(obj_mm[-1]), recorded_success=bool(ep.attrs.get("success", False)),
+        replayed_success=bool(env.success()), joint_error=joint_error, palm_error_mm=palm_mm, object_error_mm=obj_mm)
 
 
 def small_camera(config: SimConfig | None = None, width: int = 64, height: int = 36) -> SimConfig:
