@@ -88,6 +88,8 @@ class PolicyConfig:
     prediction_type: str = "sample"
     # --- normaliser ---
     norm_eps: float = 1e-4  # ranges below this are treated as constant
+    # --- speed of a step (issue 8 item 4; ours) ---
+    pointnet_pool: str = "amax"  # "max": DP3's torch.max pooling, same forward, cheaper backward (pointnet.py)
 
     @property
     def state_dim(self) -> int:
@@ -172,6 +174,8 @@ class TrainConfig:
     val_every: int = 0  # steps between validation records (0: only at the end when val_episodes > 0)
     val_windows: int = 64  # windows per split evaluated open loop (fixed, evenly spaced)
     snapshot_steps: tuple[int, ...] = ()  # keep a loadable checkpoint copy at each of these steps
+    # --- speed of a step (issue 8 item 4; ours, opt-in: changes the numerics) ---
+    autocast_bf16: bool = False  # forward + loss under torch.autocast(bfloat16) (AMX-BF16 CPUs, CUDA)
 
     @property
     def total_steps(self) -> int:

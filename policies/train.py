@@ -370,7 +370,8 @@ def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg,
                                                   cfg.state_dropout, gen)
         for group in opt.param_groups:
             group["lr"] = cfg.lr * lr_factor(step_idx, cfg.lr_schedule, cfg.lr_warmup_steps, cfg.schedule_steps)
-        losses = policy.compute_loss(batch, generator=gen)
+        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=cfg.autocast_bf16):
+            losses = policy.compute_loss(batch, generator=gen)
         opt.zero_grad(set_to_none=True)
         losses["loss"].backward()
         opt.step()
