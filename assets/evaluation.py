@@ -32,6 +32,32 @@ def rollout_config(settings: TacitSettings) -> RolloutConfig:
                                trials_per_placement=settings.eval_trials_per_placement)
 
 
+def demo_start_metadata(context, settings: TacitSettings, task: str, checkpoint: str) -> dict:
+    """Issue 8 diagnostic: the policy run closed loop from exactly the first
+    ``settings.demo_start_episodes`` simulated demonstrations' initial states, palm trajectory
+    against the demonstration's (a table, and the plot of the first)."""
+    from policies.diagnostics import demo_start_diagnostic
+    from tacit_pipeline.evaluation.demo_start import DemoStartConfig, plot_demo_start
+
+    from .raw import read_raw_manifest
+
+    m = read_raw_manifest(settings, task)
+    if settings.demo_start_episodes <= 0 or m.get("source") != "simulator":
+        return {}
+    rows, plot = [], None
+    for path in m["episodes"][: settings.demo_start_episodes]:
+        cfg = DemoStartConfig(horizon_s=settings.demo_start_horizon_s or None)
+        res = demo_start_diagnostic(checkpoint, path, config=cfg)  # the simulator as the recording had it
+        rows.append(res.summary())
+        context.log.info(f"{task}: from the start of {res.episode_id}: max palm deviation "
+                         f"{res.max_deviation_mm:.0f} mm, first above {res.threshold_mm:.0f} mm at "
+                         f"{res.first_exceed_s} s, reach {res.reach}, success {res.success}")
+        if plot is None:
+            plot = png_markdown(plot_demo_start(res), f"closed loop from the start of {res.episode_id}")
+    return {"from_demo_start": dg.MetadataValue.md(pd.DataFrame(rows).to_markdown(index=False)),
+            "from_demo_start_plot": plot}
+
+
 def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
     split = SPLITS[name]
 
@@ -71,6 +97,8 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
         }
         if len(slopes):
             md["tracking_slopes"] = dg.MetadataValue.md(slopes.to_markdown(index=False))
+        if split == "primary":
+            md.update(demo_start_metadata(context, settings, task, str(ckpt)))
         return dg.MaterializeResult(metadata=md)
 
     return _asset

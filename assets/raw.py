@@ -63,6 +63,24 @@ def faults_summary(task: str, what: str, rejected: dict[str, list[str]], total: 
     return f"task {task}: {what}: {len(rejected)} of {total} episodes rejected: {shown}{more}"
 
 
+def expert_replay_table(context, paths: list[Path]) -> pd.DataFrame:
+    """Issue 8 diagnostic: each simulated demonstration's recorded actions replayed open loop from
+    its placement and seed (``sim.replay``); joints, palm, object and outcome against the recording."""
+    from tacit_pipeline.episodes.format import read_episode
+    from tacit_pipeline.sim.replay import replay_config, replay_episode, small_camera
+
+    rows = []
+    for p in paths:
+        ep = read_episode(p, arrays={"time", "robot/state", "robot/action", "robot/palm_pose", "truth/objects"})
+        r = replay_episode(ep, small_camera(replay_config(ep)))  # the camera does not enter the physics
+        rows.append(r.row())
+        context.log.info(f"replay {r.episode_id}: outcome {'reproduced' if r.outcome_matches else 'DIFFERS'}, "
+                         f"max joint error {r.joint_error_max_rad:.1e} rad, palm {r.palm_error_max_mm:.2f} mm")
+    cols = ["episode_id", "placement", "seed", "joint_error_max_rad", "palm_error_max_mm", "object_error_final_mm",
+            "recorded_success", "replayed_success", "outcome_matches"]
+    return pd.DataFrame(rows)[cols]
+
+
 def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
     @dg.asset(
         key=[task, "raw_demonstrations"],
@@ -118,6 +136,8 @@ def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
         })
         if table.success.notna().any():
             md["expert_success_rate"] = float(np.mean(table.success.astype(bool)))
+        if source == "simulator" and settings.expert_replay:
+            md["expert_replay"] = dg.MetadataValue.md(expert_replay_table(context, paths).to_markdown(index=False))
         return dg.MaterializeResult(metadata=md)
 
     return _asset

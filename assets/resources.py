@@ -46,6 +46,13 @@ class TacitSettings(dg.ConfigurableResource):
     eval_trials_per_placement: int = int(os.environ.get("TACIT_EVAL_TRIALS", "2"))  # paper: two
     eval_horizon_s: float = float(os.environ.get("TACIT_EVAL_HORIZON_S", PROTOCOL.horizon_s))  # paper: 30 s
     reports_dir: str = os.environ.get("TACIT_REPORTS_DIR", "reports")
+    # whole demonstrations held out of each policy's training for validation figures (0: the reported
+    # policies train on all demonstrations, as the paper's)
+    train_val_episodes: int = int(os.environ.get("TACIT_TRAIN_VAL_EPISODES", "0"))
+    expert_replay: bool = True  # replay every simulated demonstration open loop in the raw asset (issue 8)
+    # closed loop from exactly the first N simulated demonstrations' initial states (rollout asset; 0: off)
+    demo_start_episodes: int = int(os.environ.get("TACIT_DEMO_START_EPISODES", "1"))
+    demo_start_horizon_s: float = float(os.environ.get("TACIT_DEMO_START_HORIZON_S", "0"))  # 0: the demo's length
     # start-pose variation of simulated resets (demonstrations and evaluation alike), SimConfig.start_arm_jitter
     start_arm_jitter: float = float(os.environ.get("TACIT_START_JITTER", "0"))
     # learning curves (issue 8): budgets of one training run, and the declared (smaller) trial design per snapshot

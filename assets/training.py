@@ -39,7 +39,8 @@ def policy_asset(task: str) -> dg.AssetsDefinition:
         every = max(1, settings.observe_every)
 
         def log(rec: dict) -> None:
-            losses = {k: round(float(v), 5) for k, v in rec.items() if k in ("loss", "diffusion", "attention")}
+            losses = {k: round(float(v), 5) for k, v in rec.items()
+                      if k in ("loss", "diffusion", "attention", "val_diffusion", "val_first_action_err")}
             context.log.info(f"{task}/{name}/seed{seed}: step {rec['step']}/{rec['total_steps']} {losses} "
                              f"{rec['samples_per_second']:.0f} samples/s")
             context.log_event(dg.AssetObservation(asset_key=context.asset_key, partition=context.partition_key,
@@ -50,6 +51,8 @@ def policy_asset(task: str) -> dg.AssetsDefinition:
             cfg = dataclasses.replace(cfg, max_steps=settings.train_max_steps)
         if settings.train_checkpoint_every > 0:
             cfg = dataclasses.replace(cfg, checkpoint_every=settings.train_checkpoint_every)
+        if settings.train_val_episodes > 0:  # validation figures beside the training loss (issue 8)
+            cfg = dataclasses.replace(cfg, val_episodes=settings.train_val_episodes, val_every=cfg.observe_every * 10)
         result = train(name, training_set_path(settings, task), out, profile=settings.profile, seed=seed,
                        log=log, observe_every=every, device="auto", config=cfg, restart=settings.train_restart)
         hist = pd.DataFrame(result.loss_history)

@@ -8,7 +8,6 @@ One call per (checkpoint, episode), for an asset to record.
 
 from __future__ import annotations
 
-import functools
 import os
 
 
@@ -25,9 +24,9 @@ def demo_start_diagnostic(
     """Closed loop of ``checkpoint_path``'s policy from ``episode_path``'s initial state.
 
     ``config``: ``demo_start.DemoStartConfig`` (threshold, report times, horizon, control
-    loop); ``observation``: ``labels.observation.ObservationConfig`` of the training set
-    (the assets' cropped workspace); ``sim``: ``sim.config.SimConfig`` (default: the
-    defaults with the recording's camera resolution, ``sim.replay.replay_config``).
+    loop); ``observation``: ``labels.observation.ObservationConfig`` (default: the one stored
+    in the checkpoint, i.e. the training set's); ``sim``: ``sim.config.SimConfig`` (default:
+    the recording's camera resolution and start-pose jitter, ``sim.replay.replay_config``).
     Returns a ``demo_start.DemoStartResult`` (``plot_demo_start`` draws it).
     """
     import numpy as np
@@ -35,10 +34,11 @@ def demo_start_diagnostic(
 
     from tacit_pipeline.episodes.format import read_episode
     from tacit_pipeline.evaluation.demo_start import DemoStartConfig, run_from_demo_start
-    from tacit_pipeline.labels.observation import ObservationConfig, observation_from_frame
+    from tacit_pipeline.labels.observation import ObservationConfig
     from tacit_pipeline.sim.env import SimEnv
     from tacit_pipeline.sim.replay import replay_config
 
+    from .closed_loop import observation_builder
     from .train import load_policy
 
     ep = read_episode(episode_path, arrays={"time", "robot/palm_pose", "robot/state", "robot/action", "truth/objects"})
@@ -50,7 +50,14 @@ def demo_start_diagnostic(
             f"episode {ep.episode_id}: field 'camera/intrinsics': expected the simulator camera's "
             f"{env.calibration()['intrinsics'].tolist()}, got {np.asarray(ep.intrinsics).tolist()}"
         )
-    obs_builder = functools.partial(observation_from_frame, config=observation or ObservationConfig())
+    if observation is None:
+        import torch
+
+        from tacit_pipeline.labels.observation import config_from_record
+
+        record = torch.load(checkpoint_path, map_location="cpu", weights_only=False).get("observation")
+        observation = config_from_record(record) if record is not None else ObservationConfig()
+    obs_builder = observation_builder(observation, policy.config.oracle_object)
     return run_from_demo_start(
         env, policy.predict_action, obs_builder, ep, config or DemoStartConfig(), dict(meta or {}, policy=policy.name)
     )

@@ -423,7 +423,8 @@ def load_policy(checkpoint_path: str | os.PathLike, use_ema: bool = True,
 
 
 def plot_loss_curve(history: list[dict], title: str = "training loss") -> bytes:
-    """PNG bytes of the loss history (total, diffusion, attention), log-scale y (matplotlib Agg)."""
+    """PNG bytes of the loss history (total, diffusion, attention; with a validation split also the
+    validation diffusion loss and the open-loop first-action errors in radians), log-scale y."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -436,6 +437,11 @@ def plot_loss_curve(history: list[dict], title: str = "training loss") -> bytes:
     for key in ("loss", "diffusion", "attention"):
         if all(key in r for r in history):
             ax.plot(steps, [max(r[key], 1e-12) for r in history], label=key)
+    for key, style in (("val_diffusion", "o-"), ("val_first_action_err", "s--"), ("train_first_action_err", "^:")):
+        pts = [(r["step"], r[key]) for r in history if key in r]
+        if pts:
+            ax.plot([s for s, _ in pts], [max(v, 1e-12) for _, v in pts], style, ms=3,
+                    label=key.replace("_err", " error (rad)"))
     ax.set_yscale("log")
     ax.set_xlabel("step")
     ax.set_ylabel("loss")

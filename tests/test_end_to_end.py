@@ -28,7 +28,8 @@ def env(tmp_path_factory):
     e = dict(os.environ, DAGSTER_HOME=str(home), TACIT_DATA_ROOT=str(base / "data"), TACIT_N_DEMOS="2",
              TACIT_REPORTS_DIR=str(base / "reports"), TACIT_TRAIN_MAX_STEPS="4", TACIT_EVAL_SESSIONS="1",
              TACIT_EVAL_TRIALS="1", TACIT_EVAL_HORIZON_S="1.5", TACIT_EVAL_WORKERS="1", OMP_NUM_THREADS="1",
-             TACIT_CURVE_BUDGETS="2,4", TACIT_CURVE_TRIALS="1", TACIT_CURVE_SESSIONS="1")
+             TACIT_CURVE_BUDGETS="2,4", TACIT_CURVE_TRIALS="1", TACIT_CURVE_SESSIONS="1",
+             TACIT_DEMO_START_HORIZON_S="1.5", TACIT_TRAIN_VAL_EPISODES="1")
     return e
 
 
@@ -45,6 +46,7 @@ def materialize(env, select: str, partition: str | None = None):
 def labelled(env):
     out = materialize(env, "ball/raw_demonstrations,ball/labels,ball/label_coverage,ball/training_set")
     assert "RUN_SUCCESS" in out
+    assert out.count("outcome reproduced") == 2  # expert replay of both demonstrations (issue 8)
     return Path(env["TACIT_DATA_ROOT"]) / "ball"
 
 
@@ -57,6 +59,7 @@ def test_raw_labels_and_training_set(labelled):
     assert ts["data/point_cloud"].shape == (T, 600 + 900, 6)
     assert ts["data/dp3_point_cloud"].shape == (T, 1500, 3)
     assert ts["data/state"].shape == (T, 23) and ts["data/action"].shape == (T, 23)
+    assert ts["data/object_position"].shape == (T, 3)  # simulator truth, for the oracle diagnostic only
     mask = ts["data/tacit_mask"][...]
     assert mask.shape == (T, 1) and 0 < mask.sum() < T  # some, not all, frames are supervised
     cov = pd.read_csv(labelled / "label_coverage.csv", index_col=0)
@@ -86,8 +89,13 @@ def test_train_rollout_report(labelled, env):
     assert "RUN_SUCCESS" in out
     for k in range(1, 6):  # every finished trial is logged (5 placements x 1 trial x 1 session)
         assert f"trial {k}/5 of session 0" in out
+    assert "from the start of sim_ball_000" in out  # closed loop from a demonstration's initial state
     ckpt = labelled / "policies" / "cpu" / "tacit" / "seed1" / "checkpoint.pt"
     assert ckpt.exists()
+    import torch
+
+    history = torch.load(ckpt, map_location="cpu", weights_only=False)["loss_history"]
+    assert {"val_diffusion", "val_first_action_err", "train_first_action_err"} <= set(history[-1])
     logs = pd.read_parquet(labelled / "rollouts" / "cpu" / "primary" / "tacit_seed1.parquet")
     assert sorted(logs.placement.unique()) == [0, 1, 2, 3, 4]
     assert logs.groupby("trial").time.max().max() <= 1.5 + 1e-6
