@@ -1,6 +1,9 @@
 """A small, valid raw episode built by hand (for format and validator tests)."""
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 import numpy as np
 
 from tacit_pipeline.episodes.format import Episode
@@ -35,3 +38,12 @@ def tiny_episode(episode_id: str = "ep000", T: int = 60, H: int = 6, W: int = 8,
         objects=(np.tile([0.5, 0.0, 0.035, 1, 0, 0, 0], (T, 2, 1)) if source == "sim" else None),
         object_names=["ball", "basket"] if source == "sim" else [],
     )
+
+
+def tree_digest(root: Path) -> str:
+    """sha256 over every file below ``root`` (relative path and bytes): "byte-identical store"."""
+    h = hashlib.sha256()
+    for p in sorted(Path(root).rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(root)).encode() + p.read_bytes())
+    return h.hexdigest()

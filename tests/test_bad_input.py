@@ -2,9 +2,6 @@
 earlier outputs untouched; with skip_bad_episodes the bad ones are listed by a failing check."""
 from __future__ import annotations
 
-import hashlib
-from pathlib import Path
-
 import dagster as dg
 import numpy as np
 
@@ -12,6 +9,7 @@ from assets.definitions import defs
 from assets.resources import TacitSettings
 from tacit_pipeline.episodes.format import write_episode
 
+from .factories import tree_digest
 from .label_factories import make_episode, schedule
 
 SELECTION = [dg.AssetKey(["ball", a]) for a in ("raw_demonstrations", "labels", "label_coverage")]
@@ -31,12 +29,6 @@ def _run(settings):
                                                              raise_on_error=False)
 
 
-def _digest(root: Path) -> str:
-    h = hashlib.sha256()
-    for p in sorted(root.rglob("*")):
-        if p.is_file():
-            h.update(str(p.relative_to(root)).encode() + p.read_bytes())
-    return h.hexdigest()
 
 
 def _good(i: int):
@@ -62,7 +54,7 @@ def test_empty_cloud_fails_naming_the_episode_and_keeps_earlier_labels(tmp_path)
     settings = _settings(tmp_path, rec)
     assert _run(settings).success
     labels = tmp_path / "data" / "ball" / "labels.zarr"
-    before = _digest(labels)
+    before = tree_digest(labels)
 
     bad = _good(9)
     bad.episode_id = "bad_empty"
@@ -72,7 +64,7 @@ def test_empty_cloud_fails_naming_the_episode_and_keeps_earlier_labels(tmp_path)
     assert not result.success
     msgs = _failure_messages(result)
     assert any("episode bad_empty" in m and "empty" in m and "\n" not in m for m in msgs), msgs
-    assert _digest(labels) == before  # the earlier label store is untouched
+    assert tree_digest(labels) == before  # the earlier label store is untouched
 
 
 def test_skip_bad_episodes_lists_them_in_a_failing_check(tmp_path):

@@ -9,7 +9,6 @@ store stays byte-identical (issue 13: nothing bad reaches the labels).
 from __future__ import annotations
 
 import copy
-import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -23,6 +22,7 @@ from assets.definitions import defs
 from assets.resources import TacitSettings
 from tacit_pipeline.episodes.format import write_episode
 
+from .factories import tree_digest
 from .label_factories import make_episode, schedule
 
 T = 120  # three time chunks of 50, 50, 20 frames
@@ -315,12 +315,6 @@ def _materialize(settings: TacitSettings, names: list[str]):
     )
 
 
-def _digest(root: Path) -> str:
-    h = hashlib.sha256()
-    for p in sorted(root.rglob("*")):
-        if p.is_file():
-            h.update(str(p.relative_to(root)).encode() + p.read_bytes())
-    return h.hexdigest()
 
 
 def _failures(result) -> list[str]:
@@ -366,7 +360,7 @@ def corpus(tmp_path_factory):
     first = _materialize(_settings(data, clean), ["raw_demonstrations", "labels"])
     assert first.success, _failures(first)
     labels = data / "ball" / "labels.zarr"
-    return dict(cases=cases, clean=clean, hostile=hostile, data=data, labels=labels, digest=_digest(labels))
+    return dict(cases=cases, clean=clean, hostile=hostile, data=data, labels=labels, digest=tree_digest(labels))
 
 
 def _lines_of(text: str, case: str) -> list[str]:
@@ -395,7 +389,7 @@ def test_make_run_order_blocks_every_input_naming_episode_and_field(corpus):
     assert sorted(Path(p).name for p in manifest["episodes"]) == sorted(
         [f"{GOOD}.zarr"] + [f"{c}.zarr" for c in LABEL_CHAIN_LAYER]
     )
-    assert _digest(corpus["labels"]) == corpus["digest"]
+    assert tree_digest(corpus["labels"]) == corpus["digest"]
 
 
 def _stale_manifest(corpus) -> None:
@@ -413,7 +407,7 @@ def test_labels_alone_validates_what_it_reads_and_keeps_the_earlier_store(corpus
     assert f"{n_rejected} of {n_rejected + 1 + len(LABEL_CHAIN_LAYER)} episodes rejected" in msg
     first_case = msg.split("rejected: ", 1)[1].split(":", 1)[0].removeprefix("episode ")
     assert first_case in corpus["cases"] and _expected(first_case).split(":")[0] in msg
-    assert _digest(corpus["labels"]) == corpus["digest"]
+    assert tree_digest(corpus["labels"]) == corpus["digest"]
 
 
 def test_labels_alone_with_skip_lists_every_input_and_rewrites_the_same_store(corpus):
@@ -428,4 +422,4 @@ def test_labels_alone_with_skip_lists_every_input_and_rewrites_the_same_store(co
         assert all("\n" not in line for line in lines)
         assert f"episode {case}" in check.metadata["list"].value
     # only the valid episode was labelled: the store is byte-identical to the earlier one
-    assert _digest(corpus["labels"]) == corpus["digest"]
+    assert tree_digest(corpus["labels"]) == corpus["digest"]

@@ -5,7 +5,6 @@ is marked failed by run monitoring, and any per-episode failure of the label cha
 
 from __future__ import annotations
 
-import hashlib
 import os
 import subprocess
 import sys
@@ -25,18 +24,12 @@ from tacit_pipeline.episodes.format import read_episode, write_episode
 from tacit_pipeline.episodes.validate import check_episode
 from tacit_pipeline.labels.training_set import read_labels_store, write_training_set
 
-from .factories import tiny_episode
+from .factories import tiny_episode, tree_digest
 from .label_factories import make_episode, schedule
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _digest(root: Path) -> str:
-    h = hashlib.sha256()
-    for p in sorted(root.rglob("*")):
-        if p.is_file():
-            h.update(str(p.relative_to(root)).encode() + p.read_bytes())
-    return h.hexdigest()
 
 
 def _settings(tmp_path, **kw) -> TacitSettings:
@@ -99,7 +92,7 @@ CRASH = textwrap.dedent("""
 
 def test_crash_between_the_two_renames_is_recovered_whole(tmp_path, labelled):
     settings, labels = labelled
-    before = _digest(labels)
+    before = tree_digest(labels)
     proc = subprocess.run(
         [sys.executable, "-c", CRASH, settings.root, str(tmp_path / "rec")],
         cwd=ROOT,
@@ -113,10 +106,10 @@ def test_crash_between_the_two_renames_is_recovered_whole(tmp_path, labelled):
     assert [p.name for p in task_dir.glob(".labels.zarr.old-*")] and list(task_dir.glob(".labels.zarr.tmp-*"))
     # a reader finds a whole store: the earlier one is put back
     assert [lb.episode_id for lb in read_labels_store(labels)] == ["ep0", "ep1"]
-    assert _digest(labels) == before
+    assert tree_digest(labels) == before
     assert list(task_dir.glob(".labels.zarr.tmp-*"))  # the dead writer's temporary is still there ...
     assert _materialize(settings, ["labels"]).success  # ... until the next run, which writes a whole store
-    assert _digest(labels) == before
+    assert tree_digest(labels) == before
     assert not list(task_dir.glob(".labels.zarr.tmp-*")) and not list(task_dir.glob(".labels.zarr.old-*"))
 
 
@@ -211,7 +204,7 @@ def test_any_label_chain_exception_is_named_and_skipped(tmp_path, labelled, monk
     import assets.labels as labels_module
 
     settings, labels = labelled
-    before = _digest(labels)
+    before = tree_digest(labels)
     real = labels_module.episode_labels
 
     def broken(ep, cfg):
@@ -221,7 +214,7 @@ def test_any_label_chain_exception_is_named_and_skipped(tmp_path, labelled, monk
 
     monkeypatch.setattr(labels_module, "episode_labels", broken)
     failed = _materialize(settings, ["labels"])
-    assert not failed.success and _digest(labels) == before
+    assert not failed.success and tree_digest(labels) == before
     skipped = _materialize(TacitSettings(**{**settings.__dict__, "skip_bad_episodes": True}), ["labels"])
     assert skipped.success
     check = next(
