@@ -40,6 +40,7 @@ class ReplayChunks:
 
     def __init__(self, actions: np.ndarray, n_action_steps: int = 10, horizon: int = 20):
         self.actions, self.n, self.h, self.k = np.asarray(actions), n_action_steps, horizon, 0
+        self.n_action_steps = n_action_steps  # the rollout executes the policy's own chunk length
 
     def reset(self):
         self.k = 0
@@ -53,6 +54,9 @@ class ReplayChunks:
 def hold_home(obs):
     """Commands the home pose (where every reset starts) for the whole chunk."""
     return {"action": torch.as_tensor(np.tile(home_q(SimConfig().robot), (1, 20, 1)))}
+
+
+hold_home.n_action_steps = 10  # executed actions per call, as a policy names them
 
 
 def no_obs(frame, calib):
