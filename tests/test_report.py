@@ -186,3 +186,13 @@ def test_render_report_without_runs(tmp_path):
     out = rp.render_report(None, None, tmp_path, CFG)
     assert "| TACIT | — | — | — | — |" in out["markdown"]
     assert (tmp_path / "report.md").exists() and not any(p.endswith(".png") for p in out["files"])
+
+
+def test_smoke_test_label_only_where_no_checkpoint_has_learned(log, tmp_path):
+    notes = rp.smoke_test_notices(rp._summary(log, CFG), CFG)
+    # ball: TACIT seed 1 succeeds in 20/30 (>= 50 %); peg: TACIT 4/10 and A1 0/10, both below
+    assert len(notes) == 1 and notes[0].startswith("**Smoke test (peg)**")
+    assert "TACIT seed 1 4/10" in notes[0] and "A1 DP3 seed 1 0/10" in notes[0]
+    text = rp.render_report(log[log.task == "peg"], None, tmp_path, CFG)["markdown"]
+    assert "> **Smoke test (peg)**" in text
+    assert rp.smoke_test_notices(rp._summary(log[log.task == "ball"], CFG), CFG) == []

@@ -71,6 +71,9 @@ class ReportConfig:
     heldout_split: str = "heldout"
     rings_m: tuple[float, ...] = (0.150, 0.300)  # offset-figure reference rings (paper Fig. 4b)
     dpi: int = 120
+    # below this success rate for every policy of a task, the report calls its tables a smoke test (ours:
+    # between the paper's baselines, 10-43 %, and TACIT, 67-73 %): policies that have not learned the task
+    learned_success_rate: float = 0.5
     eval: EvalConfig = field(default_factory=EvalConfig)  # metric definitions
 
 
@@ -465,6 +468,25 @@ def _save_fig(fig, path: Path, dpi: int) -> Path:
     return atomic_write_bytes(path, figure_png(fig, dpi=dpi))
 
 
+def smoke_test_notices(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> list[str]:
+    """One "smoke test" line per task whose every evaluated checkpoint (policy x training seed)
+    succeeds in fewer than ``cfg.learned_success_rate`` of its primary trials: its tables come from
+    policies that have not learned the task and must be read as a check that the pipeline runs."""
+    if summary is None or summary.empty:
+        return []
+    s = summary[summary["split"] == cfg.primary_split] if "split" in summary else summary
+    out = []
+    for task, g in s.groupby("task", sort=True):
+        counts = g.groupby(["policy", "seed"])["success"].agg(["sum", "count"])
+        if len(counts) and float((counts["sum"] / counts["count"]).max()) < cfg.learned_success_rate:
+            best = ", ".join(f"{_label(p)} seed {s} {int(r['sum'])}/{int(r['count'])}"
+                             for (p, s), r in counts.iterrows())
+            out.append(f"**Smoke test ({task})**: no policy succeeds in {100 * cfg.learned_success_rate:.0f} % of its "
+                       f"trials ({best} successes): these policies have not learned the task, so the {task} tables "
+                       "show that the pipeline runs, not what TACIT achieves.")
+    return out
+
+
 def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | os.PathLike = "reports",
                   config: ReportConfig | None = None, attention_example: dict | None = None,
                   curves: pd.DataFrame | None = None, notice: str | None = None) -> dict:
@@ -500,8 +522,9 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         tables.append(("table_learning_curves", "Learning curves: one training run per policy, snapshots evaluated "
                        "closed loop", table_learning_curves(curves)))
     md = ["# TACIT: closed-loop results from our runs", ""]
-    if notice:
-        md += [f"> {notice}", ""]
+    notices = ([notice] if notice else []) + smoke_test_notices(summary, cfg)
+    for n in notices:
+        md += [f"> {n}", ""]
     if has_log:
         n_trials = len(summary)
         md += [f"{n_trials} trials; primary seed {cfg.primary_seed}; '{MISSING}' marks a policy, seed or task not run.",
