@@ -70,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     logdir = Path(os.environ.get("DAGSTER_HOME", ".dagster_home")) / "run_logs"
     logdir.mkdir(parents=True, exist_ok=True)
+    # create every SQLite storage once, before steps start side by side: two processes creating a
+    # fresh instance's tables at the same time race ("table job_ticks already exists")
+    subprocess.run([str(BIN / "dagster"), "instance", "migrate"], check=True, stdout=subprocess.DEVNULL)
     t0 = time.time()
     for i, stage in enumerate(plan):
         print(f"\n=== stage {i + 1}/{len(plan)}: {len(stage)} step(s)", flush=True)
