@@ -67,12 +67,11 @@ def expert_replay_table(context, paths: list[Path]) -> pd.DataFrame:
     """Issue 8 diagnostic: each simulated demonstration's recorded actions replayed open loop from
     its placement and seed (``sim.replay``); joints, palm, object and outcome against the recording."""
     from tacit_pipeline.episodes.format import read_episode
-    from tacit_pipeline.sim.replay import replay_config, replay_episode, small_camera
+    from tacit_pipeline.sim.replay import REPLAY_ARRAYS, replay_episode, small_camera
 
     rows = []
     for p in paths:
-        ep = read_episode(p, arrays={"time", "robot/state", "robot/action", "robot/palm_pose", "truth/objects"})
-        r = replay_episode(ep, small_camera(replay_config(ep)))  # the camera does not enter the physics
+        r = replay_episode(read_episode(p, arrays=REPLAY_ARRAYS), small_camera())  # camera: not in the physics
         rows.append(r.row())
         context.log.info(f"replay {r.episode_id}: outcome {'reproduced' if r.outcome_matches else 'DIFFERS'}, "
                          f"max joint error {r.joint_error_max_rad:.1e} rad, palm {r.palm_error_max_mm:.2f} mm")

@@ -76,3 +76,15 @@ def test_replay_bad_input_names_episode_and_field(stored_demo):
     robot = type(ep)(**{**ep.__dict__, "source": "robot"})
     with pytest.raises(ValueError, match=f"episode {ep.episode_id}: attribute 'seed'"):
         replay_episode(robot)
+
+
+def test_replay_of_a_varied_start_takes_the_recordings_jitter(tmp_path):
+    """A demonstration recorded with start-pose variation replays from its own reset pose even
+    when the caller's config (here the small camera, jitter 0) says nothing about it."""
+    cfg = small_config()
+    cfg.start_arm_jitter = 0.08
+    ep = read_episode(write_episode(tmp_path, generate_demo("ball", 3, 17, cfg)), arrays=REPLAY_ARRAYS)
+    assert ep.attrs["start_arm_jitter"] == 0.08
+    r = replay_episode(ep, small_camera())
+    assert r.joint_error[0] == 0.0 and r.outcome_matches
+    assert r.joint_error_max_rad < JOINT_TOL_RAD and r.palm_error_max_mm < PALM_TOL_MM

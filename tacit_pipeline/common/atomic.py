@@ -24,16 +24,8 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 
-def fsync_dir(path: str | os.PathLike) -> None:
-    """fsync a directory (makes renames and new entries in it durable)."""
-    fd = os.open(str(path), os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def fsync_file(path: str | os.PathLike) -> None:
+def fsync_path(path: str | os.PathLike) -> None:
+    """fsync a file (its bytes) or a directory (makes renames and new entries in it durable)."""
     fd = os.open(str(path), os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -45,8 +37,8 @@ def fsync_tree(root: str | os.PathLike) -> None:
     """fsync every file and directory under ``root`` (files first, then their directories)."""
     for dirpath, _dirs, files in os.walk(root, topdown=False):
         for name in files:
-            fsync_file(os.path.join(dirpath, name))
-        fsync_dir(dirpath)
+            fsync_path(os.path.join(dirpath, name))
+        fsync_path(dirpath)
 
 
 def _tmp_name(target: Path, suffix: str = "") -> Path:
@@ -108,7 +100,7 @@ def recover_dir(target: str | os.PathLike) -> bool:
     if not olds:
         return False
     os.replace(olds[-1], target)  # the newest earlier store: it was whole when it was moved aside
-    fsync_dir(target.parent)
+    fsync_path(target.parent)
     return True
 
 
@@ -147,9 +139,9 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     try:
         yield tmp
         if tmp.exists():
-            fsync_file(tmp)
+            fsync_path(tmp)
         os.replace(tmp, path)
-        fsync_dir(path.parent)
+        fsync_path(path.parent)
     finally:
         if tmp.exists():
             tmp.unlink()
@@ -167,11 +159,11 @@ def _swap_in(tmp: Path, target: Path) -> None:
         old = target.parent / f".{target.name}.old-{uuid.uuid4().hex[:8]}"
         os.replace(target, old)
         os.replace(tmp, target)
-        fsync_dir(target.parent)
+        fsync_path(target.parent)
         shutil.rmtree(old, ignore_errors=True)
     else:
         os.replace(tmp, target)
-        fsync_dir(target.parent)
+        fsync_path(target.parent)
 
 
 def atomic_dir_write(target: str | os.PathLike, write: Callable[[Path], None]) -> Path:

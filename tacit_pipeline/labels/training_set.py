@@ -173,10 +173,10 @@ def read_object_truth(episode_paths: list, episode_ids: list[str]) -> list[np.nd
     for eid in episode_ids:
         if eid not in by_id:
             return None
-        g = zarr.open_group(str(by_id[eid]), mode="r")
-        if "truth" not in g or "objects" not in g["truth"]:
+        ep = fmt.read_episode(by_id[eid], arrays={"truth/objects"})
+        if ep.objects is None or not len(ep.objects):
             return None
-        out.append(np.asarray(g["truth/objects"][:, 0, :3], dtype=np.float32))
+        out.append(np.asarray(ep.objects[:, 0, :3], dtype=np.float32))
     return out
 
 

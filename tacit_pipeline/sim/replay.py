@@ -67,12 +67,14 @@ def replay_config(
 ) -> SimConfig:
     """The simulator config of a replay: ``config`` if given, else ``SimConfig()`` with the
     camera resolution of the recording (``image_shape`` (H, W), else the shape of
-    ``ep.depth`` when it was read) and its start-pose jitter (attribute ``start_arm_jitter``,
-    which decides the reset pose). The camera does not enter the physics; matching it keeps
-    replayed frames, and the clouds a policy sees, the recording's."""
+    ``ep.depth`` when it was read). Either way the start-pose jitter is the recording's
+    (attribute ``start_arm_jitter``): with the seed it decides the reset pose. The camera does
+    not enter the physics; matching it keeps replayed frames, and the clouds a policy sees, the
+    recording's."""
+    jitter = float(ep.attrs.get("start_arm_jitter", 0.0))
     if config is not None:
-        return config
-    cfg = SimConfig(start_arm_jitter=float(ep.attrs.get("start_arm_jitter", 0.0)))
+        return dataclasses.replace(config, start_arm_jitter=jitter)
+    cfg = SimConfig(start_arm_jitter=jitter)
     if image_shape is None and ep.depth.ndim == 3 and ep.depth.shape[0] > 0:
         image_shape = ep.depth.shape[1:]
     if image_shape is not None:
