@@ -8,20 +8,18 @@ median minimum fingertip distance, tracking slopes with their bootstrap interval
 training / validation figures recorded nearest that step. Trial logs of every snapshot are
 written beside the checkpoint (``curve_step<N>.parquet``).
 
-CLI: ``python -m policies.learning_curve TRAINING_SET OUT_DIR --policy tacit --task ball
---budgets 1500,4000,8000`` (the ``<task>/learning_curves`` asset runs the same function).
+The ``<task>/learning_curves`` asset calls it (``dagster asset materialize -m assets.definitions
+--select ball/learning_curves --partition tacit``; budgets and design are settings there).
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import sys
 from pathlib import Path
 from typing import Callable
 
 import pandas as pd
 
-from .config import TrainConfig, profile_config
+from .config import TrainConfig
 
 CURVE_LOG = "curve_step{step:07d}.parquet"
 
@@ -90,64 +88,3 @@ def learning_curve(policy_name: str, training_set_path, out_dir, task: str, budg
             f"{row['success']}/{row['trials']}, median min tip distance {row['min_tip_distance_mm']:.0f} mm")
         rows.append(row)
     return pd.DataFrame(rows)
-
-
-def main(argv: list[str] | None = None) -> int:
-    from tacit_pipeline.evaluation.rollout import RolloutConfig
-
-    from .closed_loop import ClosedLoopConfig
-
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("training_set")
-    ap.add_argument("out_dir")
-    ap.add_argument("--policy", default="tacit")
-    ap.add_argument("--task", default="ball")
-    ap.add_argument("--budgets", default="1500,4000,8000")
-    ap.add_argument("--profile", default="cpu")
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--sessions", type=int, default=1, help="evaluation sessions (seeds 0, 1, 42 in order)")
-    ap.add_argument("--trials", type=int, default=2, help="trials per placement and session")
-    ap.add_argument("--workers", type=int, default=1)
-    ap.add_argument("--val-episodes", type=int, default=0)
-    ap.add_argument("--camera", default="424x240", help="simulated camera WxH (as the demonstrations)")
-    ap.add_argument("--start-jitter", type=float, default=0.0,
-                    help="SimConfig.start_arm_jitter (as the demonstrations)")
-    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="override a TrainConfig field (e.g. --set state_noise_std=0.05)")
-    args = ap.parse_args(argv)
-    cfg = profile_config(args.profile)
-    overrides = {"val_episodes": args.val_episodes}
-    for item in args.set:
-        k, _, v = item.partition("=")
-        field_type = type(getattr(cfg, k))
-        overrides[k] = field_type(v) if field_type is not bool else v.lower() in ("1", "true", "yes")
-    cfg = dataclasses.replace(cfg, val_every=cfg.observe_every * 10, **overrides)
-    base = RolloutConfig()
-    rc = dataclasses.replace(base, session_seeds=base.session_seeds[: args.sessions], trials_per_placement=args.trials)
-    from tacit_pipeline.sim.config import SimConfig
-
-    sim = SimConfig(start_arm_jitter=args.start_jitter)
-    sim.camera.width, sim.camera.height = (int(v) for v in args.camera.split("x"))
-    cl = ClosedLoopConfig(workers=args.workers, rollout=rc, sim=sim)
-
-    def record(rec: dict) -> None:
-        keys = ("loss", "val_diffusion", "val_first_action_err", "train_first_action_err")
-        print(f"step {rec['step']}/{rec['total_steps']} " + " ".join(f"{k} {rec[k]:.4f}" for k in keys if k in rec),
-              flush=True)
-
-    def trial(info: dict) -> None:
-        print(f"  trial {info['done']}/{info['total']} session {info['session']} placement {info['placement']}: "
-              f"reach {info['reach']} success {info['success']} tip {info['min_tip_distance_mm']:.0f} mm "
-              f"({info['seconds']:.0f} s)", flush=True)
-
-    curves = learning_curve(args.policy, args.training_set, args.out_dir, args.task,
-                            tuple(int(b) for b in args.budgets.split(",")), cfg, args.seed, cl,
-                            on_train_record=record, on_trial=trial)
-    out = Path(args.out_dir) / "learning_curve.csv"
-    curves.to_csv(out, index=False)
-    print(curves.to_string(index=False))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
