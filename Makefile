@@ -6,22 +6,36 @@ STAMP   := $(VENV)/.installed
 export DAGSTER_HOME ?= $(CURDIR)/.dagster_home
 export MPLBACKEND := Agg
 
-.PHONY: env run lint test bench validate dev reproduce curves clean
+.PHONY: env lock run lint test bench validate dev reproduce curves clean
 
 env: $(STAMP)
 
 # open3d's wheel links against libusb-1.0 (Debian package libusb-1.0-0); install it when missing.
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	@dpkg -s libusb-1.0-0 >/dev/null 2>&1 || { \
 	  echo "installing libusb-1.0-0 (needed by open3d)"; \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libusb-1.0-0 >/dev/null; }
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
+	# every package at the version of constraints.txt, the locked environment the tests passed on
+	$(BIN)/python -m pip install -q -c constraints.txt pip
 	# torch is pinned to the CPU build (a bare `torch` pulls a multi-GB CUDA build)
-	$(BIN)/python -m pip install -q "torch==2.13.0"
-	$(BIN)/python -m pip install -q -e ".[test]"
+	$(BIN)/python -m pip install -q -c constraints.txt "torch==2.13.0"
+	$(BIN)/python -m pip install -q -c constraints.txt -e ".[test]"
 	@touch $(STAMP)
+
+# refresh constraints.txt: resolve pyproject's floors afresh in a throwaway venv and freeze it
+# (the local label of the CPU torch build is dropped, so PyPI's 2.13.0 satisfies the pin elsewhere)
+LOCKENV := .lockenv
+lock:
+	rm -rf $(LOCKENV) && $(PY) -m venv $(LOCKENV)
+	$(LOCKENV)/bin/python -m pip install -q --upgrade pip
+	$(LOCKENV)/bin/python -m pip install -q "torch==2.13.0"
+	$(LOCKENV)/bin/python -m pip install -q -e ".[test]"
+	{ echo "# locked environment: make lock regenerates this file (pip freeze of a fresh resolve)"; \
+	  $(LOCKENV)/bin/python -m pip freeze --all --exclude-editable | sed 's/+cpu$$//'; } > constraints.txt.tmp
+	mv constraints.txt.tmp constraints.txt
+	rm -rf $(LOCKENV)
 
 # instance config (telemetry off, run monitoring on): assets/instance.py
 $(DAGSTER_HOME)/dagster.yaml: assets/instance.py | $(STAMP)
