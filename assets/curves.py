@@ -6,7 +6,7 @@ import dagster as dg
 import pandas as pd
 
 from policies.closed_loop import ClosedLoopConfig
-from policies.config import ALL_POLICY_NAMES, profile_config
+from policies.config import ALL_POLICY_NAMES
 from policies.learning_curve import learning_curve
 from tacit_pipeline.common.figures import figure_png
 from tacit_pipeline.evaluation.report import plot_learning_curves, table_learning_curves
@@ -16,6 +16,7 @@ from .labels import observation_config, training_set_path
 from .plots import png_markdown
 from .raw import sim_config
 from .resources import TASKS, TacitSettings
+from .training import train_config
 
 CURVE_POLICIES = dg.StaticPartitionsDefinition(list(ALL_POLICY_NAMES))
 CURVE_SEED = 1  # the primary training seed (paper §IV-C)
@@ -48,9 +49,7 @@ def curves_asset(task: str) -> dg.AssetsDefinition:
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         policy = context.partition_key
         out = curve_dir(settings, task, policy)
-        cfg = profile_config(settings.profile)
-        cfg = dataclasses.replace(cfg, val_episodes=settings.curve_val_episodes,
-                                  val_every=cfg.observe_every * 10 if settings.curve_val_episodes else 0)
+        cfg = train_config(settings, settings.curve_val_episodes)  # its budget: learning_curve's largest
         rc = curve_rollout_config(settings)
         cl = ClosedLoopConfig(workers=settings.eval_workers, rollout=rc, sim=sim_config(settings),
                               observation=observation_config(settings))

@@ -5,7 +5,7 @@ from pathlib import Path
 import dagster as dg
 import pandas as pd
 
-from policies.config import POLICY_NAMES, profile_config
+from policies.config import POLICY_NAMES, TrainConfig, profile_config
 from policies.train import plot_loss_curve, train
 
 from .labels import training_set_path
@@ -22,6 +22,21 @@ POLICY_PARTITIONS = dg.MultiPartitionsDefinition({
 def partition_policy_seed(context) -> tuple[str, int]:
     keys = context.partition_key.keys_by_dimension
     return keys["policy"], int(keys["seed"])
+
+
+def train_config(settings: TacitSettings, val_episodes: int) -> TrainConfig:
+    """The profile's training config with this run's settings applied: the one place where the policy
+    and learning-curve assets build it, so that both train every policy alike. ``val_episodes``
+    whole demonstrations are held out for validation figures (0: none)."""
+    cfg = profile_config(settings.profile)
+    changes: dict = {"state_noise_std": settings.train_state_noise_std, "state_dropout": settings.train_state_dropout}
+    if settings.train_max_steps > 0:
+        changes["max_steps"] = settings.train_max_steps
+    if settings.train_checkpoint_every > 0:
+        changes["checkpoint_every"] = settings.train_checkpoint_every
+    if val_episodes > 0:  # validation figures beside the training loss (issue 8)
+        changes.update(val_episodes=val_episodes, val_every=settings.val_every)
+    return dataclasses.replace(cfg, **changes).validate()
 
 
 def checkpoint_dir(settings: TacitSettings, task: str, policy: str, seed: int) -> Path:
@@ -46,13 +61,7 @@ def policy_asset(task: str) -> dg.AssetsDefinition:
             context.log_event(dg.AssetObservation(asset_key=context.asset_key, partition=context.partition_key,
                                                   metadata={"step": int(rec["step"]), **losses}))
 
-        cfg = profile_config(settings.profile)
-        if settings.train_max_steps > 0:
-            cfg = dataclasses.replace(cfg, max_steps=settings.train_max_steps)
-        if settings.train_checkpoint_every > 0:
-            cfg = dataclasses.replace(cfg, checkpoint_every=settings.train_checkpoint_every)
-        if settings.train_val_episodes > 0:  # validation figures beside the training loss (issue 8)
-            cfg = dataclasses.replace(cfg, val_episodes=settings.train_val_episodes, val_every=cfg.observe_every * 10)
+        cfg = train_config(settings, settings.train_val_episodes)
         result = train(name, training_set_path(settings, task), out, profile=settings.profile, seed=seed,
                        log=log, observe_every=every, device="auto", config=cfg, restart=settings.train_restart)
         hist = pd.DataFrame(result.loss_history)
