@@ -34,6 +34,8 @@ def train_config(settings: TacitSettings, val_episodes: int) -> TrainConfig:
         changes["max_steps"] = settings.train_max_steps
     if settings.train_checkpoint_every > 0:
         changes["checkpoint_every"] = settings.train_checkpoint_every
+    if settings.action_frame:
+        changes["policy"] = dataclasses.replace(cfg.policy, action_frame=settings.action_frame).validate()
     if val_episodes > 0:  # validation figures beside the training loss (issue 8)
         changes.update(val_episodes=val_episodes, val_every=settings.val_every)
     return dataclasses.replace(cfg, **changes).validate()

@@ -18,6 +18,7 @@ ALL_POLICY_NAMES = POLICY_NAMES + DIAGNOSTIC_NAMES
 PROFILES = ("paper", "cpu")
 OPTIMIZERS = ("adam", "adamw")
 LR_SCHEDULES = ("constant", "cosine")
+ACTION_FRAMES = ("absolute", "relative")  # PolicyConfig.action_frame
 
 # What distinguishes the five policies (paper §IV-C, Table I).
 VARIANTS: dict[str, dict] = {
@@ -66,6 +67,12 @@ class PolicyConfig:
     lambda_att: float = 0.05  # paper
     target_source: str = "tacit"  # "tacit" (pre-contact), "contact" (TACIT-contact), "none"
     oracle_object: bool = False  # diagnostic: p_bar's XYZ := true object position (obs key "object_position")
+    # --- action parameterisation (ours where the paper is silent; DP3 predicts absolute joint targets) ---
+    # "absolute": the chunk is the 23-D joint targets themselves (DP3). "relative": the chunk is predicted as
+    # offsets a_{t+k} - s_t from the observed joint state (same 23 joints, same order) and s_t is added back
+    # at inference, so holding still is 0 and the normaliser spans the per-chunk motion instead of the
+    # joints' whole range. The executed actions are absolute joint targets either way.
+    action_frame: str = "absolute"
     # --- horizon (paper §IV-C) ---
     n_obs_steps: int = 1
     horizon: int = 20
@@ -130,6 +137,9 @@ class PolicyConfig:
         if self.target_source not in ("tacit", "contact", "none"):
             raise ValueError(f"policy config {self.name}: target_source {self.target_source!r}: expected tacit, "
                              "contact or none")
+        if self.action_frame not in ACTION_FRAMES:
+            raise ValueError(f"policy config {self.name}: action_frame {self.action_frame!r}: expected one of "
+                             f"{ACTION_FRAMES}")
         if self.use_attention and self.point_channels != 6:
             raise ValueError(f"policy config {self.name}: point_channels {self.point_channels}: attention needs 6")
         factor = 2 ** (len(self.down_dims) - 1)

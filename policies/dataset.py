@@ -45,6 +45,11 @@ def window_indices(episode_ends: np.ndarray, horizon: int, pad_before: int, pad_
     return np.stack(rows).astype(np.int64)
 
 
+def relative_chunks(action: np.ndarray, state: np.ndarray, windows: np.ndarray, obs_index: int) -> np.ndarray:
+    """State-relative action chunks: ``action[w] - state[w[obs_index]]`` for every window w, (W, horizon, D)."""
+    return action[windows] - state[windows[:, obs_index]][:, None, :]
+
+
 @dataclass
 class TrainingSet:
     """The arrays of one training-set store that a policy reads (all in memory)."""
@@ -75,10 +80,16 @@ class TrainingSet:
                 h.update(np.ascontiguousarray(a).tobytes())
         return h.hexdigest()[:16]
 
-    def fit_normalizer(self) -> dict[str, dict[str, np.ndarray]]:
-        """Normaliser statistics of state, action and the cloud's XYZ / force (masks excluded)."""
+    def fit_normalizer(self, windows: np.ndarray | None = None, obs_index: int = 0
+                       ) -> dict[str, dict[str, np.ndarray]]:
+        """Normaliser statistics of state, action and the cloud's XYZ / force (masks excluded).
+
+        With ``windows`` ((W, horizon) frame indices, ``window_indices``), the action statistics
+        are those of the state-relative chunks a_{t+k} - s_t, t the window's frame ``obs_index``
+        (``PolicyConfig.action_frame == "relative"``); otherwise of the absolute actions."""
         cloud = self.cloud.reshape(-1, self.cloud.shape[-1])
-        arrays = {"agent_pos": self.state, "action": self.action}
+        action = self.action if windows is None else relative_chunks(self.action, self.state, windows, obs_index)
+        arrays = {"agent_pos": self.state, "action": action.reshape(-1, self.action.shape[-1])}
         if self.cloud_key == "dp3_point_cloud":
             arrays["dp3_xyz"] = cloud[:, :3]
             arrays["point_xyz"] = cloud[:, :3]

@@ -111,6 +111,18 @@ class VisuotactileDiffusionPolicy(nn.Module):
             raise ValueError(f"policy {c.name}: obs['object_position']: expected (B, 3), "
                              f"got {tuple(obs['object_position'].shape)}")
 
+    def _to_frame(self, action: torch.Tensor, obs: dict) -> torch.Tensor:
+        """Absolute (B, horizon, D) actions in the policy's ``action_frame`` (relative: minus s_t)."""
+        if self.config.action_frame == "absolute":
+            return action
+        return action - self._batched(obs)["agent_pos"][:, None, :]
+
+    def _from_frame(self, chunk: torch.Tensor, obs: dict) -> torch.Tensor:
+        """The inverse of ``_to_frame``: a predicted chunk back to absolute joint targets."""
+        if self.config.action_frame == "absolute":
+            return chunk
+        return chunk + self._batched(obs)["agent_pos"][:, None, :]
+
     # ------------------------------------------------------------------ encoder
     def encode(self, obs: dict) -> tuple[torch.Tensor, list[dict[str, torch.Tensor]]]:
         """Observation -> (conditioning vector (B, cond_dim), per-head attention outputs)."""
@@ -139,7 +151,7 @@ class VisuotactileDiffusionPolicy(nn.Module):
         if tuple(action.shape[1:]) != (c.horizon, c.action_dim):
             raise ValueError(f"policy {c.name}: batch['action']: expected (B, {c.horizon}, {c.action_dim}), "
                              f"got {tuple(action.shape)}")
-        x0 = self.normalizer.normalize("action", action)
+        x0 = self.normalizer.normalize("action", self._to_frame(action, batch["obs"]))
         b = x0.shape[0]
         noise = torch.randn(x0.shape, generator=generator, device=x0.device, dtype=x0.dtype)
         t = torch.randint(0, c.num_train_timesteps, (b,), generator=generator, device=x0.device).long()
@@ -204,7 +216,7 @@ class VisuotactileDiffusionPolicy(nn.Module):
         for t in self.scheduler.timesteps:
             model_out = unet(traj, t, cond)
             traj = self.scheduler.step(model_out, t, traj, generator=generator).prev_sample
-        out = {"action": self.normalizer.unnormalize("action", traj)}
+        out = {"action": self._from_frame(self.normalizer.unnormalize("action", traj), obs)}
         if c.use_attention:
             xyz = self._batched(obs)[c.cloud_key][:, :c.n_camera, :3]
             w = torch.stack([h["weights"][:, :c.n_camera] for h in heads], dim=1)  # (B, arms, M)

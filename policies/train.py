@@ -313,7 +313,8 @@ def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg,
     np.random.seed(seed % 2**32)
     random.seed(seed)
     policy = VisuotactileDiffusionPolicy(pcfg).to(dev)
-    stats = data.fit_normalizer()
+    relative = pcfg.action_frame == "relative"
+    stats = data.fit_normalizer(sampler.windows if relative else None, pcfg.n_obs_steps - 1)
     policy.set_normalizer(stats)
     ema = copy.deepcopy(policy) if cfg.use_ema else None
     if ema is not None:
