@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 export DAGSTER_HOME ?= $(CURDIR)/.dagster_home
 export MPLBACKEND := Agg
 
-.PHONY: env run lint test bench validate dev reproduce curves clean
+.PHONY: env run lint test bench validate dev reproduce curves clean postgres-server
 
 env: $(STAMP)
 
@@ -41,8 +41,16 @@ curves: env $(DAGSTER_HOME)/dagster.yaml
 lint: env
 	$(BIN)/ruff check .
 
+# the PostgreSQL server binaries (initdb, pg_ctl) that tests/test_postgres_instance.py starts a
+# throwaway server on 127.0.0.1 with (assets/local_postgres.py); installed when missing
+postgres-server:
+	@dpkg -s postgresql >/dev/null 2>&1 || { \
+	  echo "installing postgresql (server binaries for the PostgreSQL instance test)"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq postgresql >/dev/null; }
+
 # lint first: a tree that ruff rejects does not get tested
-test: lint
+test: lint postgres-server
 	$(BIN)/python -m pytest -q
 
 bench: env
