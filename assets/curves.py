@@ -12,7 +12,7 @@ from tacit_pipeline.common.figures import figure_png
 from tacit_pipeline.evaluation.report import plot_learning_curves, table_learning_curves
 from tacit_pipeline.evaluation.rollout import RolloutConfig
 
-from .compute import GPU_POOL
+from .compute import GPU_POOL, GPU_STEP_TAGS
 from .labels import observation_config, training_set_path
 from .plots import png_markdown
 from .raw import sim_config
@@ -43,6 +43,7 @@ def read_curves(settings: TacitSettings, task: str) -> pd.DataFrame | None:
 def curves_asset(task: str) -> dg.AssetsDefinition:
     @dg.asset(key=[task, "learning_curves"], deps=[dg.AssetKey([task, "training_set"])], group_name=task,
               partitions_def=CURVE_POLICIES, kinds={"pytorch", "csv"}, pool=GPU_POOL,
+              op_tags=GPU_STEP_TAGS,
               description="Learning curve of one policy (training seed 1): one training run to the largest budget with "
                           "a snapshot at each budget, every snapshot evaluated closed loop with the declared "
                           "trial design.")

@@ -12,7 +12,7 @@ from tacit_pipeline.evaluation.rollout import RolloutConfig, write_parquet_atomi
 from tacit_pipeline.labels.coverage import label_coverage
 from tacit_pipeline.labels.training_set import read_labels_store
 
-from .compute import GPU_POOL
+from .compute import GPU_POOL, GPU_STEP_TAGS
 from .labels import coverage_config, labels_path, observation_config
 from .plots import png_markdown
 from .raw import sim_config
@@ -63,7 +63,7 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
     split = SPLITS[name]
 
     @dg.asset(key=[task, name], deps=[dg.AssetKey([task, "policy"])], group_name=task,
-              partitions_def=POLICY_PARTITIONS, kinds={"parquet"}, pool=GPU_POOL,
+              partitions_def=POLICY_PARTITIONS, kinds={"parquet"}, pool=GPU_POOL, op_tags=GPU_STEP_TAGS,
               description=f"Closed-loop trials of one checkpoint in the simulator ({split} placements): "
                           "5 placements x 2 trials x 3 sessions, 30 s, 20 Hz, replanning every 10 actions.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:

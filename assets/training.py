@@ -8,7 +8,7 @@ import pandas as pd
 from policies.config import POLICY_NAMES, profile_config
 from policies.train import plot_loss_curve, train
 
-from .compute import GPU_POOL
+from .compute import GPU_POOL, GPU_STEP_TAGS
 from .labels import training_set_path
 from .plots import png_markdown
 from .resources import TASKS, TacitSettings
@@ -31,7 +31,7 @@ def checkpoint_dir(settings: TacitSettings, task: str, policy: str, seed: int) -
 
 def policy_asset(task: str) -> dg.AssetsDefinition:
     @dg.asset(key=[task, "policy"], deps=[dg.AssetKey([task, "training_set"])], group_name=task,
-              partitions_def=POLICY_PARTITIONS, kinds={"pytorch"}, pool=GPU_POOL,
+              partitions_def=POLICY_PARTITIONS, kinds={"pytorch"}, pool=GPU_POOL, op_tags=GPU_STEP_TAGS,
               description="A trained policy checkpoint (A1 DP3, A2 fusion, A2.5, TACIT, TACIT-contact) per training "
                           "seed; resumes from its last checkpoint when re-run.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
