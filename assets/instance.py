@@ -3,7 +3,9 @@
 Run monitoring is on, so the daemon (``make dev`` runs one) marks a run whose worker was
 killed (kill -9, OOM, a closed laptop) as failed instead of leaving it STARTED forever; a
 killed run is not resumed automatically (``max_resume_run_attempts: 0``): re-materialise,
-and the stores and checkpoints it left are recovered or resumed. ``make run``, ``make dev``
+and the stores and checkpoints it left are recovered or resumed. A pool slot that a killed run
+still holds is freed by the daemon a minute after the run is marked finished
+(``free_slots_after_run_end_seconds``); without a daemon, ``dagster run delete RUN_ID`` frees it. ``make run``, ``make dev``
 and the tests write this file with ``python -m assets.instance PATH``.
 
 Storage: SQLite files under $DAGSTER_HOME (Dagster's embedded default) unless a PostgreSQL
@@ -36,6 +38,7 @@ run_monitoring:
   cancel_timeout_seconds: 180
   max_resume_run_attempts: 0
   poll_interval_seconds: 60
+  free_slots_after_run_end_seconds: 60
 """
 
 # op granularity: a pooled step waits for a slot inside its run (the executor claims it), which is
