@@ -3,10 +3,10 @@
 Run monitoring is on, so the daemon (``make dev`` runs one) marks a run whose worker was
 killed (kill -9, OOM, a closed laptop) as failed instead of leaving it STARTED forever; a
 killed run is not resumed automatically (``max_resume_run_attempts: 0``): re-materialise,
-and the stores and checkpoints it left are recovered or resumed. A pool slot that a killed run
-still holds is freed by the daemon a minute after the run is marked finished
-(``free_slots_after_run_end_seconds``); without a daemon, ``dagster run delete RUN_ID`` frees it. ``make run``, ``make dev``
-and the tests write this file with ``python -m assets.instance PATH``.
+and the stores and checkpoints it left are recovered or resumed. A pool slot that a killed
+run still holds is freed by the daemon a minute after the run is marked finished
+(``free_slots_after_run_end_seconds``); without a daemon, ``dagster run delete RUN_ID`` frees
+it. ``make run``, ``make dev`` and the tests write this file with ``python -m assets.instance PATH``.
 
 Storage: SQLite files under $DAGSTER_HOME (Dagster's embedded default) unless a PostgreSQL
 server is named, with ``--postgres URL`` or the environment variable ``TACIT_POSTGRES_URL``;
@@ -19,6 +19,7 @@ default instance runs pooled steps side by side as before.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from pathlib import Path
@@ -57,7 +58,7 @@ def postgres_storage_yaml(url: str) -> str:
     if scheme is None:
         raise ValueError(f"postgres URL {url!r}: expected postgresql://USER[:PASSWORD]@HOST:PORT/DB")
     url = POSTGRES_DRIVER_SCHEME + url[len(scheme):]
-    return f"storage:\n  postgres:\n    postgres_url: \"{url}\"\n"
+    return f"storage:\n  postgres:\n    postgres_url: {json.dumps(url)}\n"  # a JSON string is a YAML string
 
 
 def instance_yaml(postgres_url: str | None = None) -> str:

@@ -13,9 +13,10 @@ from pathlib import Path
 
 import dagster as dg
 import pytest
+import yaml
 
 from assets import local_postgres
-from assets.instance import write_instance_yaml
+from assets.instance import instance_yaml, write_instance_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 DAGSTER = Path(sys.executable).parent / "dagster"
@@ -83,3 +84,11 @@ def test_three_concurrent_materialisations_are_recorded_in_postgres(postgres_url
     assert not (home / "history").exists()  # no SQLite run storage beside it
     for i in range(len(SELECTIONS)):
         assert (tmp_path / f"reports{i}" / SELECTIONS[i].split("/")[0] / "report.md").exists()
+
+
+def test_instance_file_is_sqlite_unless_a_postgres_url_is_given():
+    assert "storage:" not in instance_yaml()  # Dagster's embedded SQLite
+    pg = yaml.safe_load(instance_yaml('postgresql://u:p"w@127.0.0.1:5433/db'))
+    assert pg["storage"]["postgres"]["postgres_url"] == 'postgresql+psycopg2://u:p"w@127.0.0.1:5433/db'
+    with pytest.raises(ValueError, match="postgres URL 'mysql://h/db': expected postgresql://USER"):
+        instance_yaml("mysql://h/db")
