@@ -216,11 +216,16 @@ def _paper() -> TrainConfig:
 
 
 def _cpu() -> TrainConfig:
+    # The budget, the schedule's horizon and the action frame were chosen from the ball learning curves
+    # (README "Learning curves", issue 8): with the cosine spanning 4,000 steps, the 2,000-step snapshot
+    # with state-relative actions had the most successes summed over A1, A2 and TACIT. Training
+    # ``epochs x batches_per_epoch`` = 2,000 steps on this 4,000-step schedule is that snapshot's run.
     return TrainConfig(
         profile="cpu",
-        policy=PolicyConfig(down_dims=(64, 128, 256), diffusion_step_embed_dim=64),
-        epochs=6,
-        batches_per_epoch=250,  # 1500 steps x batch 16: ~5-10 minutes on two shared cores
+        policy=PolicyConfig(down_dims=(64, 128, 256), diffusion_step_embed_dim=64, action_frame="relative"),
+        epochs=8,
+        batches_per_epoch=250,  # 2,000 steps x batch 16
+        lr_schedule_steps=4000,  # the learning-curve run's horizon (its largest budget)
         lr=1e-4 * 3,  # ours: the short budget needs a larger step than the paper's 1e-4
         # where the paper is silent, DP3's training recipe (diffusion_policy's AdamW, cosine with warm-up)
         optimizer="adamw",

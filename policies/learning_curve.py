@@ -69,6 +69,9 @@ def learning_curve(policy_name: str, training_set_path, out_dir, task: str, budg
     # one schedule for the whole run: its horizon is the largest budget unless the config fixes one
     cfg = dataclasses.replace(train_config, max_steps=budgets[-1], snapshot_steps=budgets,
                               lr_schedule_steps=train_config.lr_schedule_steps or budgets[-1])
+    if budgets[-1] > cfg.lr_schedule_steps and cfg.lr_schedule != "constant":
+        raise ValueError(f"learning curve {policy_name}: setting 'budgets' {budgets}: expected steps <= the "
+                         f"schedule's horizon {cfg.lr_schedule_steps} (past it the learning rate is 0)")
     result = train(policy_name, training_set_path, out_dir, profile=cfg.profile, seed=seed, log=on_train_record,
                    device=device, config=cfg)
     missing = [b for b in budgets if b not in result.snapshots]

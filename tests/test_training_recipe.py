@@ -176,3 +176,18 @@ def test_curve_row_and_table_from_known_trials():
     assert list(table["Policy"]) == ["A1 DP3", "TACIT"]
     assert list(table["Reach"]) == ["3/4", "3/4"] and table["β x"].iloc[1] == "0.90 [0.50, 1.20]"
     assert table_learning_curves(None).empty
+
+
+def test_curve_refuses_budgets_past_the_schedule(tmp_path):
+    from policies.learning_curve import learning_curve
+
+    cfg = dataclasses.replace(tiny_train_config(), lr_schedule="cosine", lr_schedule_steps=4)
+    with pytest.raises(ValueError, match="schedule's horizon 4"):
+        learning_curve("tacit", tmp_path / "unused.zarr", tmp_path / "out", "ball", (2, 8), cfg, 1, None)
+
+
+def test_cpu_profile_trains_the_chosen_snapshot_of_the_curve_run():
+    cpu = profile_config("cpu")
+    # the chosen curve cell (README): 2,000 steps of the 4,000-step schedule, state-relative actions
+    assert (cpu.total_steps, cpu.schedule_steps, cpu.policy.action_frame) == (2000, 4000, "relative")
+    assert profile_config("paper").policy.action_frame == "absolute"  # the paper profile stays DP3's
