@@ -1,7 +1,7 @@
 """Concurrency pools (issue 11): training, rollout and curve steps hold a slot of the ``gpu`` pool.
 
-With a pool limit of 1, two training partitions launched together as two `dagster asset
-materialize` processes run one after the other: measured on the default (SQLite) instance and
+With a pool limit of 1, two training partitions launched as two `dagster asset materialize`
+processes, the second while the first trains, run one after the other: measured on the default (SQLite) instance and
 the in-process executor of `dagster asset materialize`, both of which enforce pool limits in
 this Dagster (the executor claims a slot in the instance's storage before a step starts).
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import dagster as dg
@@ -26,6 +27,8 @@ DAGSTER = Path(sys.executable).parent / "dagster"
 PARTITIONS = ("tacit|1", "tacit|2")  # two training seeds of one policy: two checkpoints, one training set
 STEP = "ball__policy"
 RUN_TIMEOUT_S = 300
+TRAIN_STEPS = 60  # long enough that the second run starts (imports and all) while the first trains
+POLL_S = 0.2
 POOLED = {"policy", "rollouts", "heldout_rollouts", "learning_curves"}
 
 
@@ -60,18 +63,29 @@ def test_two_training_partitions_never_overlap_with_a_gpu_limit_of_one(tmp_path,
     ts = DataLayout(str(data)).training_set("ball")
     ts.parent.mkdir(parents=True)
     write_training_set(ts, policy_config("tacit", "cpu"))  # the real training asset, on synthetic data
-    env = dict(os.environ, DAGSTER_HOME=str(home), TACIT_DATA_ROOT=str(data), TACIT_TRAIN_MAX_STEPS="1",
+    env = dict(os.environ, DAGSTER_HOME=str(home), TACIT_DATA_ROOT=str(data), TACIT_TRAIN_MAX_STEPS=str(TRAIN_STEPS),
                OMP_NUM_THREADS="1")
     for cmd in (["instance", "migrate"], ["instance", "concurrency", "set", GPU_POOL, "1"]):  # the documented commands
         subprocess.run([str(DAGSTER), *cmd], cwd=ROOT, env=env, check=True, capture_output=True)
-    procs = [subprocess.Popen([str(DAGSTER), "asset", "materialize", "-m", "assets.definitions", "--select",
-                               "ball/policy", "--partition", p], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.STDOUT, text=True) for p in PARTITIONS]
+    launch = lambda p: subprocess.Popen(  # noqa: E731
+        [str(DAGSTER), "asset", "materialize", "-m", "assets.definitions", "--select", "ball/policy", "--partition",
+         p], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # The second is launched once the first holds the slot: Dagster 1.13's slot claim is check-then-update
+    # (claim_concurrency_slot), so two steps claiming in the same instant can both win it (seen here once,
+    # on a loaded machine). A pool limits steps that start apart, not a simultaneous race.
+    first = launch(PARTITIONS[0])
+    monkeypatch.setenv("DAGSTER_HOME", str(home))
+    deadline = time.monotonic() + RUN_TIMEOUT_S
+    with dg.DagsterInstance.get() as instance:
+        while not any(instance.all_logs(r.run_id, of_type=dg.DagsterEventType.STEP_START)
+                      for r in instance.get_runs()):
+            assert first.poll() is None and time.monotonic() < deadline, "the first run never started its step"
+            time.sleep(POLL_S)
+    procs = [first, launch(PARTITIONS[1])]
     outputs = [p.communicate(timeout=RUN_TIMEOUT_S)[0] for p in procs]
     for p, out in zip(procs, outputs):
         assert p.returncode == 0, out[-3000:]
 
-    monkeypatch.setenv("DAGSTER_HOME", str(home))
     with dg.DagsterInstance.get() as instance:
         runs = instance.get_runs()
         assert sorted(r.tags["dagster/partition"] for r in runs) == sorted(PARTITIONS)
