@@ -50,10 +50,10 @@ class TacitSettings(dg.ConfigurableResource):
     # policies train on all demonstrations, as the paper's)
     train_val_episodes: int = int(os.environ.get("TACIT_TRAIN_VAL_EPISODES", "0"))
     val_every: int = int(os.environ.get("TACIT_VAL_EVERY", "500"))  # training steps between validation records
-    # training-only proprioception augmentation, every policy alike (TrainConfig.state_noise_std / state_dropout;
-    # issue 8): noise std in the normaliser's [-1, 1] units, and the probability of replacing a sample's state
     # the policies' action parameterisation, every policy alike (PolicyConfig.action_frame); "": the profile's
     action_frame: str = os.environ.get("TACIT_ACTION_FRAME", "")
+    # training-only proprioception augmentation, every policy alike (TrainConfig.state_noise_std / state_dropout;
+    # issue 8): noise std in the normaliser's [-1, 1] units, and the probability of replacing a sample's state
     train_state_noise_std: float = float(os.environ.get("TACIT_STATE_NOISE_STD", "0"))
     train_state_dropout: float = float(os.environ.get("TACIT_STATE_DROPOUT", "0"))
     expert_replay: bool = True  # replay every simulated demonstration open loop in the raw asset (issue 8)
