@@ -40,6 +40,8 @@ def run(roots, camera: tuple[int, int] = (64, 36)) -> dict:
                 f"{r.palm_error_max_mm:>9.4f} {r.object_error_final_mm:>8.4f} {str(r.recorded_success):>8} "
                 f"{str(r.replayed_success):>8} {dt:>5.1f}"
             )
+    if not rows:
+        raise ValueError(f"expert replay: roots {[str(r) for r in roots]}: expected recorded episodes, found none")
     summary = {}
     for task in sorted({r["task"] for r in rows}):
         tr = [r for r in rows if r["task"] == task]

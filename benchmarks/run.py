@@ -31,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
         from . import expert_replay
 
         # the two episodes just simulated, replayed open loop (a few seconds each)
-        results["expert_replay"] = expert_replay.run([work / "raw"])
+        results["expert_replay"] = expert_replay.run(sorted({p.parent for p in episodes}))
     if "labels" in which:
         from tacit_pipeline.labels.observation import ObservationConfig
 

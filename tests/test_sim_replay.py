@@ -88,3 +88,10 @@ def test_replay_of_a_varied_start_takes_the_recordings_jitter(tmp_path):
     r = replay_episode(ep, small_camera())
     assert r.joint_error[0] == 0.0 and r.outcome_matches
     assert r.joint_error_max_rad < JOINT_TOL_RAD and r.palm_error_max_mm < PALM_TOL_MM
+
+
+def test_replay_benchmark_refuses_roots_without_episodes(tmp_path):
+    from benchmarks.expert_replay import run
+
+    with pytest.raises(ValueError, match="found none"):
+        run([tmp_path])
