@@ -147,6 +147,27 @@ def chunk_faults(store: str | os.PathLike, manifest: dict | None) -> list[ChunkF
     return faults
 
 
+def store_digest(store: str | os.PathLike) -> str:
+    """Content fingerprint of a directory store (hex SHA-256): every metadata file (``zarr.json``:
+    shapes, dtypes, attributes) and, for a store without a chunk manifest, every chunk file's
+    bytes too. A store that carries its manifest is fingerprinted by it (sizes and CRC-32 of
+    every chunk, in its root attributes); ``chunk_faults`` ties that record to the bytes."""
+    import hashlib
+
+    store = Path(store)
+    h = hashlib.sha256()
+    root_meta = store / "zarr.json"
+    has_manifest = root_meta.is_file() and MANIFEST_ATTR in json.loads(root_meta.read_text()).get("attributes", {})
+    for f in sorted(p for p in store.rglob("*") if p.is_file()):
+        if f.name != "zarr.json" and has_manifest:
+            continue
+        h.update(f.relative_to(store).as_posix().encode() + b"\0")
+        with open(f, "rb") as fh:
+            while block := fh.read(_READ_BLOCK):
+                h.update(block)
+    return h.hexdigest()
+
+
 def verify_store(store: str | os.PathLike, owner: str, attrs: dict) -> None:
     """Raise ``ValueError`` (one line: owner, array, chunk, frames) on the first chunk fault of
     a store that carries a manifest; stores written before manifests existed pass."""

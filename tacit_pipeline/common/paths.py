@@ -31,6 +31,10 @@ class DataLayout:
         """The per-episode label store."""
         return self.task_dir(task) / "labels.zarr"
 
+    def episode_labels(self, task: str, episode: str) -> Path:
+        """One episode's label store: the ``<task>/episode_labels`` partition ``episode``."""
+        return self.task_dir(task) / "episodes" / episode / "labels.zarr"
+
     def bad_episodes(self, task: str) -> Path:
         return self.task_dir(task) / "labels_bad_episodes.json"
 

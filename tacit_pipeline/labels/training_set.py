@@ -193,18 +193,19 @@ def read_observation_record(path: str | os.PathLike) -> dict | None:
 
 
 def write_labels_store(path: str | os.PathLike, labels: list[EpisodeLabels], chunk_frames: int = CHUNK_FRAMES,
-                       observation: dict | None = None) -> Path:
+                       observation: dict | None = None, attrs: dict | None = None) -> Path:
     """Per-episode label arrays (for notebooks) in one zarr v3 group, atomically; one
     subgroup per episode id with every ``EpisodeLabels`` array, events as ``events_h<k>``
     (E, 2) int64 [start, stop) and ``onset_centroids_h<k>`` (E, 3); ``observation`` (the
-    ``observation_record`` the labels were built with) as root attribute ``observation``."""
+    ``observation_record`` the labels were built with) as root attribute ``observation``; ``attrs``
+    (JSON-ready) are further root attributes (e.g. the raw stores the labels were built from)."""
     ids = [lb.episode_id for lb in labels]
     if len(set(ids)) != len(ids):
         raise ValueError("label store: field 'episode_id': expected unique ids, got duplicates")
 
     def _write(tmp: Path) -> None:
         root = zarr.open_group(str(tmp), mode="w", zarr_format=3)
-        root.attrs.update({"format": LABELS_FORMAT, "episode_ids": ids})
+        root.attrs.update({**(attrs or {}), "format": LABELS_FORMAT, "episode_ids": ids})
         if observation is not None:
             root.attrs["observation"] = observation
         for lb in labels:
@@ -224,13 +225,20 @@ def write_labels_store(path: str | os.PathLike, labels: list[EpisodeLabels], chu
     return fmt.atomic_dir_write(Path(path), _write)
 
 
-def read_labels_store(path: str | os.PathLike) -> list[EpisodeLabels]:
-    """The ``EpisodeLabels`` of a label store, in written order."""
+def read_labels_attrs(path: str | os.PathLike) -> dict:
+    """The root attributes of a label store (``episode_ids``, ``observation``, the writer's ``attrs``)."""
     root = zarr.open_group(str(ensure_dir_store(path)), mode="r")
     attrs = dict(root.attrs)
     if attrs.get("format") != LABELS_FORMAT:
         raise ValueError(f"label store {path}: attribute 'format': expected {LABELS_FORMAT!r}, got "
                          f"{attrs.get('format')!r}")
+    return attrs
+
+
+def read_labels_store(path: str | os.PathLike) -> list[EpisodeLabels]:
+    """The ``EpisodeLabels`` of a label store, in written order."""
+    attrs = read_labels_attrs(path)
+    root = zarr.open_group(str(ensure_dir_store(path)), mode="r")
     verify_store(path, f"label store {path}", attrs)
     out = []
     for eid in attrs["episode_ids"]:
