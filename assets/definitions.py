@@ -6,6 +6,7 @@ import os
 import dagster as dg
 
 from .curves import CURVE_ASSETS
+from .episodes import EPISODE_ASSETS, EPISODE_SENSORS
 from .evaluation import EVAL_ASSETS
 from .labels import LABEL_ASSETS, LABEL_CHECKS
 from .raw import RAW_ASSETS, RAW_CHECKS
@@ -31,8 +32,9 @@ def executor_for(name: str) -> dg.ExecutorDefinition:
 
 
 defs = dg.Definitions(
-    assets=[*RAW_ASSETS, *LABEL_ASSETS, *TRAINING_ASSETS, *EVAL_ASSETS, *CURVE_ASSETS],
+    assets=[*RAW_ASSETS, *EPISODE_ASSETS, *LABEL_ASSETS, *TRAINING_ASSETS, *EVAL_ASSETS, *CURVE_ASSETS],
     asset_checks=[*RAW_CHECKS, *LABEL_CHECKS],
+    sensors=EPISODE_SENSORS,
     resources={"settings": TacitSettings()},
     executor=executor_for(os.environ.get(EXECUTOR_ENV, "in_process")),
 )

@@ -6,19 +6,17 @@ import dagster as dg
 import pandas as pd
 
 from tacit_pipeline.common.atomic import atomic_write_bytes
+from tacit_pipeline.common.integrity import store_digest
 from tacit_pipeline.episodes import format as fmt
 from tacit_pipeline.episodes.validate import gate_episodes
 from tacit_pipeline.labels.coverage import CoverageConfig, label_coverage
 from tacit_pipeline.labels.observation import (
-    ObservationConfig,
     balance_contact_budget,
-    episode_calibration,
-    episode_labels,
-    observation_record,
-    with_calibration_workspace,
+    record_difference,
 )
 from tacit_pipeline.labels.plots import best_target_frame, plot_area_events, plot_target_overlay
 from tacit_pipeline.labels.training_set import (
+    read_labels_attrs,
     read_labels_store,
     read_object_truth,
     read_observation_record,
@@ -26,20 +24,17 @@ from tacit_pipeline.labels.training_set import (
     write_training_set,
 )
 
+from .episodes import (
+    episode_fault_line,
+    episode_name,
+    episode_set,
+    label_episode,
+    observation_config,
+    stored_labels,
+)
 from .plots import figure_markdown
 from .raw import faults_summary, read_raw_manifest
 from .resources import TASKS, TacitSettings, write_json_atomic
-
-
-def observation_config(settings: TacitSettings) -> ObservationConfig:
-    """Label-chain config of the run (θ_on and an explicit crop from settings; everything else the SPEC's
-    defaults; crop None: each episode's workspace box)."""
-    from dataclasses import replace
-
-    cfg = ObservationConfig()
-    crop = {} if settings.crop_min is None or settings.crop_max is None else \
-        {"crop_min": tuple(settings.crop_min), "crop_max": tuple(settings.crop_max)}
-    return replace(cfg, events=replace(cfg.events, theta_on=settings.theta_on), cloud=replace(cfg.cloud, **crop))
 
 
 def coverage_config(settings: TacitSettings, task: str) -> CoverageConfig:
@@ -60,17 +55,9 @@ def bad_episodes_path(settings: TacitSettings, task: str) -> Path:
     return settings.layout().bad_episodes(task)
 
 
-def _episode_fault_line(name: str, exc: BaseException) -> str:
-    """One line naming the episode for any exception of the label chain (its own ValueErrors
-    already name episode and field; anything else is an internal error of that episode)."""
-    text = (str(exc).strip().splitlines() or [""])[0]
-    if isinstance(exc, ValueError) and text.startswith(f"episode {name}"):
-        return text
-    return f"episode {name}: label chain: expected labels, got {type(exc).__name__}: {text}"
-
-
 def labels_asset(task: str) -> dg.AssetsDefinition:
-    @dg.asset(key=[task, "labels"], deps=[dg.AssetKey([task, "raw_demonstrations"])], group_name=task, kinds={"zarr"},
+    @dg.asset(key=[task, "labels"], deps=[dg.AssetKey([task, "raw_demonstrations"]),
+                                          dg.AssetKey([task, "episode_labels"])], group_name=task, kinds={"zarr"},
               description="TACIT label chain of every episode (§III-A): clouds, tactile points, contact areas, "
                           "events, onset centroids, supervised masks, aligned targets, TACIT-contact targets.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
@@ -81,24 +68,35 @@ def labels_asset(task: str) -> dg.AssetsDefinition:
             raise ValueError(faults_summary(task, "raw_demonstrations rejected episodes (fix them, or set "
                                             "skip_bad_episodes)", m["rejected"],
                                             len(m["episodes"]) + len(m["rejected"])))
+        # the raw manifest's episodes plus those the sensor registered since (assets/episodes.py)
+        episodes = episode_set(context.instance, settings, task, m["episodes"])
         # the gate again: the stores may have changed since the raw asset ran
-        gate = gate_episodes(m["episodes"], task)
+        gate = gate_episodes(episodes, task)
         if gate.rejected and not skip:
-            raise ValueError(faults_summary(task, "validation", gate.rejected, len(m["episodes"])))
+            raise ValueError(faults_summary(task, "validation", gate.rejected, len(episodes)))
         bad = [f for faults in {**m["rejected"], **gate.rejected}.values() for f in faults]
         for line in bad:
             context.log.warning(f"skipped: {line}")
-        labelled, record = [], None  # (path, labels); the observation record of the set
+        labelled, record, first = [], None, None  # (path, labels); the observation record of the set, its episode
+        reused = []
         for i, p in enumerate(gate.passed):
-            name = Path(p).name.removesuffix(".zarr")
+            name = episode_name(p)
             try:
-                ep = fmt.read_episode(p)
-                if record is None:  # the first episode fixes the crop box of the whole set (its workspace)
-                    cfg = with_calibration_workspace(cfg, episode_calibration(ep), ep.episode_id)
-                    record = observation_record(cfg, episode_calibration(ep))
-                lb = episode_labels(ep, cfg)
+                lb, how = stored_labels(settings, task, Path(p), store_digest(p))
+                if lb is None:  # the single-run path: labelled here, in memory, as its partition would be
+                    context.log.info(f"{task}: {name}: {how}: labelling it in this run")
+                    lb, rec = label_episode(settings, Path(p))
+                else:
+                    reused.append(name)
+                    rec = read_labels_attrs(settings.layout().episode_labels(task, name))["observation"]
+                if record is None:
+                    record, first = rec, name
+                elif (diff := record_difference(record, rec)) is not None:
+                    raise ValueError(f"episode {name}: observation record: expected that of episode {first}, got "
+                                     f"another ({diff}; stored: {first}, given: {name}); one crop box per set: set "
+                                     "settings.crop_min/crop_max")
             except Exception as exc:  # noqa: BLE001 - any per-episode failure is named, then raised or skipped
-                line = _episode_fault_line(name, exc)
+                line = episode_fault_line(name, exc)
                 if not skip:
                     raise ValueError(line) from exc
                 bad.append(line)
@@ -123,6 +121,8 @@ def labels_asset(task: str) -> dg.AssetsDefinition:
         lb = next((x for x in labels if x.n_events), labels[0])
         md = {
             "episodes": len(labels),
+            "reused_partitions": len(reused),
+            "labelled_in_this_run": len(labels) - len(reused),
             "skipped_episodes": len(bad),
             "episodes_without_supervision": dg.MetadataValue.md("\n".join(f"- {w}" for w in unsupervised) or "none"),
             "events": int(sum(x.n_events for x in labels)),
@@ -188,7 +188,9 @@ def training_set_asset(task: str) -> dg.AssetsDefinition:
               description="Policy clouds, state, action, targets and masks in the DP3 replay-buffer layout.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         labels = read_labels_store(labels_path(settings, task))
-        truth = read_object_truth(settings.raw_episode_paths(task), [lb.episode_id for lb in labels])
+        # the stores of the episode set the labels asset read (the manifest's plus the sensor's)
+        episodes = episode_set(context.instance, settings, task, read_raw_manifest(settings, task)["episodes"])
+        truth = read_object_truth(episodes, [lb.episode_id for lb in labels])
         path = write_training_set(training_set_path(settings, task), labels,
                                   meta={"source_labels": str(labels_path(settings, task))},
                                   observation=read_observation_record(labels_path(settings, task)),

@@ -2,7 +2,8 @@
 
 Every episode passes the validation gate (``tacit_pipeline.episodes.validate.gate_episodes``)
 here; the raw manifest lists only the episodes that passed, and records the named faults
-of the others (``rejected``) for the blocking check and for the label asset.
+of the others (``rejected``) for the blocking check and for the label asset. The episodes
+that passed become the partitions of ``<task>/episode_labels`` (assets/episodes.py).
 """
 
 import json
@@ -17,6 +18,7 @@ from tacit_pipeline.common.figures import rgb_depth_figure
 from tacit_pipeline.episodes.format import list_episodes
 from tacit_pipeline.episodes.validate import gate_episodes
 
+from .episodes import episode_name, sync_registry
 from .plots import figure_markdown
 from .resources import TASKS, TacitSettings, write_json_atomic
 
@@ -118,7 +120,9 @@ def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
             "task": task, "source": source, "episodes": [str(Path(p).resolve()) for p in gate.passed],
             "rejected": gate.rejected, "warnings": gate.warnings})
         paths = gate.passed
-        md = {"source": source, "episodes": len(paths), "rejected_episodes": len(gate.rejected)}
+        added, removed = sync_registry(context.instance, task, [episode_name(p) for p in paths])
+        md = {"source": source, "episodes": len(paths), "rejected_episodes": len(gate.rejected),
+              "partitions_added": len(added), "partitions_removed": len(removed)}
         if not paths:  # the blocking check names every fault
             context.log.error(faults_summary(task, "no episode passed validation", gate.rejected, len(gate.rejected)))
             return dg.MaterializeResult(metadata=md)

@@ -17,14 +17,38 @@ from pathlib import Path
 BIN = Path(sys.executable).parent
 
 
-def command(selection: str, partition: str | None) -> list[str]:
+def episode_range(selection: str, resolve: bool) -> str:
+    """``first...last`` of the registered episode partitions of the selection's task (in the
+    instance of $DAGSTER_HOME); a placeholder when not ``resolve`` (``--list``)."""
+    task = selection.split("/")[0]
+    if not resolve:
+        return f"<first {task} episode>...<last {task} episode>"
+    import dagster as dg
+
+    from .episodes import registered_episodes
+
+    with dg.DagsterInstance.get() as instance:
+        keys = registered_episodes(instance, task)
+    if not keys:
+        raise SystemExit(f"task {task}: no episode partition registered: {task}/raw_demonstrations found no valid "
+                         "episode")
+    return f"{keys[0]}...{keys[-1]}"
+
+
+def command(selection: str, partition: str | None, resolve: bool = True) -> list[str]:
+    from .plan import ALL_EPISODES
+
     cmd = [str(BIN / "dagster"), "asset", "materialize", "-m", "assets.definitions", "--select", selection]
+    if partition == ALL_EPISODES:
+        return cmd + ["--partition-range", episode_range(selection, resolve)]
     return cmd + (["--partition", partition] if partition else [])
 
 
 def run_stage(steps, jobs: int, logdir: Path) -> None:
     """Run the steps of one stage, at most ``jobs`` at a time; output of each goes to its log
     file and one line per finished step to stdout. Stops at the first failure."""
+    from .plan import ALL_EPISODES
+
     env = dict(os.environ)
     if jobs > 1 and len(steps) > 1:
         env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", TACIT_EVAL_WORKERS="1")
@@ -33,7 +57,7 @@ def run_stage(steps, jobs: int, logdir: Path) -> None:
     while pending or running:
         while pending and len(running) < jobs:
             sel, part = pending.pop(0)
-            name = f"{sel}{'@' + part if part else ''}"
+            name = f"{sel}{'@' + (part if part != ALL_EPISODES else 'all_episodes') if part else ''}"
             log = logdir / (name.replace("/", "_").replace(",", "+").replace("|", "_") + ".log")
             print(f"--> {name}   (log: {log})", flush=True)
             fh = open(log, "w")
@@ -66,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.list:
         for i, stage in enumerate(plan):
             for sel, part in stage:
-                print(f"stage {i}: {' '.join(command(sel, part)[1:])}")
+                print(f"stage {i}: {' '.join(command(sel, part, resolve=False)[1:])}")
         return 0
     logdir = Path(os.environ.get("DAGSTER_HOME", ".dagster_home")) / "run_logs"
     logdir.mkdir(parents=True, exist_ok=True)

@@ -33,10 +33,12 @@ def env(tmp_path_factory):
     return e
 
 
-def materialize(env, select: str, partition: str | None = None):
+def materialize(env, select: str, partition: str | None = None, partition_range: str | None = None):
     cmd = [str(DAGSTER), "asset", "materialize", "-m", "assets.definitions", "--select", select]
     if partition:
         cmd += ["--partition", partition]
+    if partition_range:
+        cmd += ["--partition-range", partition_range]
     r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, (r.stdout + r.stderr)[-4000:]
     return r.stdout + r.stderr
@@ -44,10 +46,17 @@ def materialize(env, select: str, partition: str | None = None):
 
 @pytest.fixture(scope="module")
 def labelled(env):
-    out = materialize(env, "ball/raw_demonstrations,ball/labels,ball/label_coverage,ball/training_set")
-    assert "RUN_SUCCESS" in out
+    # as `make run` stages it: raw, every episode partition in one run, then the task-level assets
+    out = materialize(env, "ball/raw_demonstrations")
     assert out.count("outcome reproduced") == 2  # expert replay of both demonstrations (issue 8)
-    return Path(env["TACIT_DATA_ROOT"]) / "ball"
+    task = Path(env["TACIT_DATA_ROOT"]) / "ball"
+    manifest = json.loads((task / "raw_manifest.json").read_text())
+    names = [Path(p).name.removesuffix(".zarr") for p in manifest["episodes"]]
+    out = materialize(env, "ball/episode_labels", partition_range=f"{names[0]}...{names[-1]}")
+    assert "RUN_SUCCESS" in out and all((task / "episodes" / n / "labels.zarr").is_dir() for n in names)
+    out = materialize(env, "ball/labels,ball/label_coverage,ball/training_set")
+    assert "RUN_SUCCESS" in out and "labelling it in this run" not in out  # every partition reused
+    return task
 
 
 def test_raw_labels_and_training_set(labelled):

@@ -201,7 +201,7 @@ def test_instance_config_turns_run_monitoring_on(tmp_path):
 
 
 def test_any_label_chain_exception_is_named_and_skipped(tmp_path, labelled, monkeypatch):
-    import assets.labels as labels_module
+    import assets.episodes as labels_module  # the label chain of one episode, as the labels asset calls it
 
     settings, labels = labelled
     before = tree_digest(labels)

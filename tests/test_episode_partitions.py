@@ -1,0 +1,166 @@
+"""Per-episode partitions (issue 11): a new recorded episode is registered by the sensor and
+labelled alone; the other partitions' files stay byte-identical, and the task-level label
+store, coverage and training set equal those of a from-scratch run over the same episodes."""
+from __future__ import annotations
+
+import shutil
+
+import dagster as dg
+import numpy as np
+import pandas as pd
+import pytest
+import zarr
+
+from assets.definitions import defs
+from assets.episodes import EPISODE_PARTITIONS, registered_episodes
+from assets.resources import TacitSettings
+from tacit_pipeline.episodes.format import write_episode
+from tacit_pipeline.labels.training_set import read_labels_store
+
+from .factories import tree_digest
+from .label_factories import make_episode, schedule
+
+TASK = "ball"
+KEY = dg.AssetKey([TASK, "episode_labels"])
+AGGREGATES = ("labels", "label_coverage", "training_set")
+
+
+def _episode(i: int):
+    # one contact run per episode, at a different onset and depth each, so the episodes differ
+    return make_episode(schedule(160, 3, [(40 + 5 * i, 100 + 5 * i, 0, 20 + 3 * i)]), episode_id=f"e{i}")
+
+
+def _settings(root, recorded) -> TacitSettings:
+    # the synthetic scene sits around the world origin: a box that keeps it
+    return TacitSettings(root=str(root), recorded_dirs={TASK: str(recorded)},
+                         crop_min=[-1.0, -1.0, -0.1], crop_max=[1.5, 1.0, 1.5])
+
+
+def _defs(settings) -> dg.Definitions:
+    jobs = [dg.define_asset_job("raw", selection=[dg.AssetKey([TASK, "raw_demonstrations"])]),
+            dg.define_asset_job("episodes", selection=[KEY], partitions_def=EPISODE_PARTITIONS[TASK]),
+            dg.define_asset_job("aggregates", selection=[dg.AssetKey([TASK, a]) for a in AGGREGATES])]
+    return dg.Definitions(assets=defs.assets, asset_checks=defs.asset_checks, sensors=defs.sensors, jobs=jobs,
+                          resources={"settings": settings})
+
+
+def _run(d: dg.Definitions, job: str, instance, **kw):
+    result = d.resolve_job_def(job).execute_in_process(instance=instance, **kw)
+    assert result.success
+    return result
+
+
+def _backfill(d, instance, keys):
+    """Every partition in one run, as `--partition-range first...last` (BackfillPolicy.single_run)."""
+    return _run(d, "episodes", instance, tags={"dagster/asset_partition_range_start": keys[0],
+                                                "dagster/asset_partition_range_end": keys[-1]})
+
+
+def _materialized_partitions(result) -> list[str]:
+    return sorted(m.partition for m in result.asset_materializations_for_node(result.job_def.nodes[0].name))
+
+
+def _partition_digests(root, names) -> dict[str, str]:
+    return {n: tree_digest(root / TASK / "episodes" / n / "labels.zarr") for n in names}
+
+
+def _labels_metadata(result) -> dict:
+    mat = next(m for m in result.get_asset_materialization_events() if m.asset_key == dg.AssetKey([TASK, "labels"]))
+    return {k: v.value for k, v in mat.materialization.metadata.items()}
+
+
+@pytest.fixture(scope="module")
+def incremental(tmp_path_factory):
+    base = tmp_path_factory.mktemp("partitions")
+    rec, root = base / "recorded", base / "data"
+    for i in range(5):
+        write_episode(rec, _episode(i))
+    settings = _settings(root, rec)
+    d = _defs(settings)
+    with dg.instance_for_test() as instance:
+        _run(d, "raw", instance)
+        first = [f"e{i}" for i in range(5)]
+        assert registered_episodes(instance, TASK) == first
+        assert _materialized_partitions(_backfill(d, instance, first)) == first
+        _run(d, "aggregates", instance)
+        before = _partition_digests(root, first)
+
+        write_episode(rec, _episode(5))  # a new recording lands in the watched directory
+        sensor = d.get_sensor_def(f"{TASK}_new_recorded_episodes")
+        with dg.build_sensor_context(instance=instance, resources={"settings": settings},
+                                     definitions=d) as ctx:
+            tick = sensor(ctx)
+        assert isinstance(tick, dg.SensorResult)
+        [add] = tick.dynamic_partitions_requests
+        assert add.partition_keys == ["e5"] and add.partitions_def_name == EPISODE_PARTITIONS[TASK].name
+        [request] = tick.run_requests
+        assert request.partition_key == "e5" and list(request.asset_selection) == [KEY]
+        instance.add_dynamic_partitions(add.partitions_def_name, add.partition_keys)  # what the daemon applies
+        one = _run(d, "episodes", instance, partition_key=request.partition_key)
+        assert _materialized_partitions(one) == ["e5"]
+        after = _partition_digests(root, first)
+        aggregate = _run(d, "aggregates", instance)
+        with dg.build_sensor_context(instance=instance, resources={"settings": settings}, definitions=d) as ctx:
+            again = sensor(ctx)  # nothing new on the next tick
+    return dict(root=root, rec=rec, before=before, after=after, labels_md=_labels_metadata(aggregate), again=again)
+
+
+def test_a_new_episode_touches_only_its_own_partition(incremental):
+    assert incremental["after"] == incremental["before"]  # the five earlier partitions, byte for byte
+    assert (incremental["root"] / TASK / "episodes" / "e5" / "labels.zarr").is_dir()
+    assert isinstance(incremental["again"], dg.SkipReason)  # the next tick finds nothing new
+
+
+def test_the_task_level_assets_gather_six_reusing_every_partition(incremental):
+    md = incremental["labels_md"]
+    assert md["episodes"] == 6 and md["reused_partitions"] == 6 and md["labelled_in_this_run"] == 0
+    ts = zarr.open_group(str(incremental["root"] / TASK / "training_set.zarr"), mode="r")
+    assert list(ts.attrs["episode_ids"]) == [f"e{i}" for i in range(6)]
+    assert ts["meta/episode_ends"].shape == (6,)
+
+
+def test_incremental_equals_from_scratch(incremental, tmp_path):
+    """Six episodes from scratch in one run (no partition materialised: the labels asset labels
+    them itself) give the same label store, coverage and training-set arrays."""
+    rec = tmp_path / "recorded"
+    shutil.copytree(incremental["rec"], rec)
+    d = _defs(_settings(tmp_path / "data", rec))
+    with dg.instance_for_test() as instance:
+        _run(d, "raw", instance)
+        md = _labels_metadata(_run(d, "aggregates", instance))
+    assert md["reused_partitions"] == 0 and md["labelled_in_this_run"] == 6
+    a_root, b_root = incremental["root"] / TASK, tmp_path / "data" / TASK
+    a = zarr.open_group(str(a_root / "training_set.zarr"), mode="r")
+    b = zarr.open_group(str(b_root / "training_set.zarr"), mode="r")
+    assert sorted(a["data"].array_keys()) == sorted(b["data"].array_keys())
+    for k in a["data"].array_keys():
+        np.testing.assert_array_equal(a["data"][k][...], b["data"][k][...], err_msg=k)
+    np.testing.assert_array_equal(a["meta/episode_ends"][...], b["meta/episode_ends"][...])
+    assert a.attrs["observation"] == b.attrs["observation"]
+    coverage = [pd.read_csv(r / "label_coverage.csv") for r in (a_root, b_root)]
+    pd.testing.assert_frame_equal(*coverage)
+    for x, y in zip(read_labels_store(a_root / "labels.zarr"), read_labels_store(b_root / "labels.zarr")):
+        assert x.episode_id == y.episode_id and x.events == y.events
+        np.testing.assert_array_equal(x.contact_mask, y.contact_mask)
+        np.testing.assert_array_equal(x.tacit_target, y.tacit_target)
+
+
+def test_a_changed_raw_store_is_relabelled_not_reused(incremental, tmp_path):
+    """A partition built from other bytes of its raw store is stale: the labels asset labels the
+    episode again (and says so) instead of reusing it."""
+    rec = tmp_path / "recorded"
+    shutil.copytree(incremental["rec"], rec)
+    root = tmp_path / "data"
+    shutil.copytree(incremental["root"], root)
+    changed = _episode(9)
+    changed.episode_id = "e2"
+    shutil.rmtree(rec / "e2.zarr")
+    write_episode(rec, changed)
+    d = _defs(_settings(root, rec))
+    with dg.instance_for_test() as instance:
+        _run(d, "raw", instance)
+        md = _labels_metadata(_run(d, "aggregates", instance))
+    assert md["reused_partitions"] == 5 and md["labelled_in_this_run"] == 1
+    [e2] = [x for x in read_labels_store(root / TASK / "labels.zarr") if x.episode_id == "e2"]
+    [stale] = read_labels_store(root / TASK / "episodes" / "e2" / "labels.zarr")
+    assert e2.events[0][0].start != stale.events[0][0].start  # the new bytes' event, not the partition's
