@@ -164,3 +164,28 @@ def test_a_changed_raw_store_is_relabelled_not_reused(incremental, tmp_path):
     [e2] = [x for x in read_labels_store(root / TASK / "labels.zarr") if x.episode_id == "e2"]
     [stale] = read_labels_store(root / TASK / "episodes" / "e2" / "labels.zarr")
     assert e2.events[0][0].start != stale.events[0][0].start  # the new bytes' event, not the partition's
+
+
+def test_a_set_with_two_crop_boxes_is_refused_naming_the_episode(tmp_path):
+    """Each episode is labelled with its own workspace box; a set that mixes boxes would mix
+    policy inputs, so the labels asset refuses it in one line naming the episode and the field."""
+    rec = tmp_path / "recorded"
+    for i, xmin in enumerate((-1.0, -0.9)):
+        ep = _episode(i)
+        ep.attrs.update(workspace_min=[xmin, -1.0, -0.1], workspace_max=[1.5, 1.0, 1.5])
+        write_episode(rec, ep)
+    settings = TacitSettings(root=str(tmp_path / "data"), recorded_dirs={TASK: str(rec)})  # no explicit crop
+    d = _defs(settings)
+    with dg.instance_for_test() as instance:
+        _run(d, "raw", instance)
+        result = d.resolve_job_def("aggregates").execute_in_process(instance=instance, raise_on_error=False)
+    assert not result.success
+    [failure] = [e for e in result.all_events if e.event_type_value == "STEP_FAILURE"]
+    err = failure.event_specific_data.error
+    messages = []
+    while err is not None:
+        messages.append(err.message.strip())
+        err = err.cause
+    line = next(m for m in messages if m.startswith("ValueError: episode e1"))
+    assert "\n" not in line and "config.cloud.crop_min" in line and "settings.crop_min/crop_max" in line
+    assert not (tmp_path / "data" / TASK / "labels.zarr").exists()

@@ -238,3 +238,24 @@ def test_episode_without_supervision_is_a_warning_naming_it(tmp_path):
     )
     assert check.passed and "episode quiet: no supervised frame" in check.description
     assert "touch" not in check.description
+
+
+def test_store_digest_follows_content_not_location(tmp_path):
+    """The fingerprint a label partition records: equal for a byte-identical copy, different
+    when an attribute or (for a store without a chunk manifest) a chunk's bytes change."""
+    import shutil
+
+    from tacit_pipeline.common.integrity import store_digest
+
+    a = write_episode(tmp_path / "a", tiny_episode("ep0"))
+    b = tmp_path / "b" / a.name
+    shutil.copytree(a, b)
+    assert store_digest(a) == store_digest(b)
+    zarr.open_group(str(b), mode="r+").attrs["placement"] = 4
+    assert store_digest(a) != store_digest(b)
+    plain = tmp_path / "plain.zarr"  # no manifest: every byte counts
+    g = zarr.open_group(str(plain), mode="w", zarr_format=3)
+    g.create_array("x", data=np.arange(10))
+    before = store_digest(plain)
+    g["x"][3] = 99
+    assert store_digest(plain) != before
