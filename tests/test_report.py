@@ -196,3 +196,55 @@ def test_smoke_test_label_only_where_no_checkpoint_has_learned(log, tmp_path):
     text = rp.render_report(log[log.task == "peg"], None, tmp_path, CFG)["markdown"]
     assert "> **Smoke test (peg)**" in text
     assert rp.smoke_test_notices(rp._summary(log[log.task == "ball"], CFG), CFG) == []
+
+
+def test_table_iv_cell_reproduces_the_papers_cells():
+    """Population SD over the evaluation-seed rates: the paper's A2 cube cell (24/225) and A1
+    fruit cell (11/225) come out of per-seed counts of 75."""
+    assert rp.seed_rates_cell([1, 1, 22], [75, 75, 75]) == "10.7 ± 13.2 % (24/225)"
+    assert rp.seed_rates_cell([3, 3, 5], [75, 75, 75]) == "4.9 ± 1.3 % (11/225)"
+    assert rp.seed_rates_cell([4, 4, 4], [75, 75, 75]) == "5.3 ± 0.0 % (12/225)"
+
+
+def _sim_log():
+    """Cube: TACIT and A1 over evaluation seeds 0, 1, 42 (5 placements x 2 sweeps each), stage flags per
+    step; held-out trials of TACIT and A2 on two cases with stage flags."""
+    rows = []
+    for policy, wins in (("tacit", {0: 3, 1: 1, 42: 2}), ("a1_dp3", {0: 0, 1: 1, 42: 0})):
+        for s_i, seed in enumerate((0, 1, 42)):
+            for j in range(10):
+                for r in trial_rows("cube", policy, 1, 100 * s_i + j, j % 5, True, success=j < wins[seed]):
+                    r.update(eval_seed=seed, session=s_i, stage_stack1=r["time"] >= 9 and j < 4)
+                    rows.append(r)
+    for policy, stacked in (("tacit", {1: 2, 3: 1}), ("a2_vt_fusion", {1: 0, 3: 1})):
+        for case in (1, 3):
+            for j in range(3):
+                for r in trial_rows("cube", policy, 1, 10 * case + j, case, True, split="heldout"):
+                    r.update(eval_seed=0, stage_stack1=j < stacked[case], stage_lift1_or_stack=True)
+                    rows.append(r)
+    return pd.DataFrame(rows)
+
+
+def test_table_iv_per_seed_rates_and_missing_tasks():
+    s = rp._summary(_sim_log(), CFG)
+    assert {"eval_seed", "stage_stack1"} <= set(s.columns)
+    t = rp.table_sim_success(s, CFG)
+    assert list(t.index) == ["Fruit placement", "Peg insertion", "Cube stack", "Bimanual handover"]
+    assert t.loc["Cube stack", "TACIT"] == rp.seed_rates_cell([3, 1, 2], [10, 10, 10]) == "20.0 ± 8.2 % (6/30)"
+    assert t.loc["Cube stack", "A1 DP3"] == "3.3 ± 4.7 % (1/30)"
+    assert t.loc["Cube stack", "A2 3D VT fusion"] == "—" and t.loc["Fruit placement", "TACIT"] == "—"
+    [line] = [x for x in rp.sim_design_lines(s, CFG) if x.startswith("cube primary, TACIT")]
+    assert "30 rollouts = 3 evaluation seeds (eval_seed 0, 1, 42) x 5 placements x 2 sweeps" in line
+
+
+def test_table_v_stage_counts_percentage_points_and_cases(tmp_path):
+    s = rp._summary(_sim_log(), CFG)
+    t = rp.table_heldout(s, CFG, tasks=("cube", "fruit"), measures=CFG.sim_stage_measures)
+    assert t.loc["Cube stack 1", "TACIT"] == "3/6" and t.loc["Cube stack 1", "A2 3D VT fusion"] == "1/6"
+    assert t.loc["Cube stack 1", "TACIT − A2 3D VT fusion (pp)"] == "+33.3"
+    assert t.loc["Cube stack 1", "TACIT vs. A2 3D VT fusion"] == "1 / 0"  # higher on case 1, tie on case 3
+    assert t.loc["Cube lift 1 or stack", "TACIT − A2 3D VT fusion (pp)"] == "+0.0"
+    assert t.loc["Cube lift 2 or stack", "TACIT"] == "—"  # a stage the log does not carry
+    assert t.loc["Cube stack 1", "A1 DP3"] == "—" and t.loc["Fruit fruit 1 lifted", "TACIT"] == "—"
+    md = rp.render_report(_sim_log(), None, tmp_path, CFG)["markdown"]
+    assert "## Table IV" in md and "## Table V" in md and "Design of these runs:" in md

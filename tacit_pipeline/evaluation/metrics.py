@@ -312,7 +312,8 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
     of the same task/split/policy/seed/placement), ``first_activation_time`` (s, NaN if none),
     ``duration`` (s) and ``n_steps``. Frames after the trial's horizon (its ``horizon_s``
     column, written by the rollout; ``config.horizon`` for logs without one) are ignored;
-    ``success`` is the trial-level flag of the log.
+    ``success`` is the trial-level flag of the log. ``eval_seed`` is carried when the log has it,
+    and every ``stage_*`` column becomes a per-trial flag: reached at any step within the horizon.
     """
     _check_columns(df, REQUIRED)
     if df.empty:
@@ -330,6 +331,9 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
     for a in ("x", "y"):
         out[f"o_{a}"] = out.groupby(med_keys)[f"obj0_{a}"].transform("median")
     return out
+
+
+STAGE_PREFIX = "stage_"  # per-step stage flags of a multi-stage task's log (e.g. stage_stack1)
 
 
 def _summarise_one(g: pd.DataFrame, row: dict, config: EvalConfig) -> dict:
@@ -354,6 +358,10 @@ def _summarise_one(g: pd.DataFrame, row: dict, config: EvalConfig) -> dict:
         first_activation_time=(t[first] - t[0]) if first is not None else np.nan,
         duration=t[-1] - t[0], n_steps=len(g),
     )
+    if "eval_seed" in g:
+        row["eval_seed"] = int(g["eval_seed"].iloc[0])
+    for c in (c for c in g.columns if c.startswith(STAGE_PREFIX)):  # a stage reached at any step (Table V)
+        row[c] = bool(g[c].astype(bool).any())
     return row
 
 

@@ -16,7 +16,8 @@
   optionally ``centroid, peak, time``.
 
 Tables: II (reach and success), III (tracking slopes with intervals), VI (three-seed
-controls, counts ordered by seed), held-out interaction, approach diagnostics (minimum
+controls, counts ordered by seed), held-out interaction, IV and V (the simulation benchmark:
+success per evaluation seed, held-out stage metrics), approach diagnostics (minimum
 fingertip distance, failure phases), attention localisation, label coverage. A missing
 policy, seed or task renders as "—". Figures: mean palm-to-object distance over time with
 one-standard-error shading, the 150 mm line and the 12 s line; horizontal palm offsets at
@@ -48,7 +49,13 @@ POLICY_LABELS = {
     "tacit_oracle": "TACIT oracle (true object position)",
 }
 MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",
-                  "reach": "reached", "moved": "moved", "success": "success"}
+                  "reach": "reached", "moved": "moved", "success": "success",
+                  # stage metrics of the simulation benchmark (Table V): per-trial ``stage_*`` flags of the log
+                  ("fruit", "stage_lift_0"): "fruit 1 lifted", ("fruit", "stage_lift_1"): "fruit 2 lifted",
+                  ("cube", "stage_lift1_or_stack"): "lift 1 or stack", ("cube", "stage_stack1"): "stack 1",
+                  ("cube", "stage_lift2_or_stack"): "lift 2 or stack"}
+SIM_TASK_LABELS = {"fruit": "Fruit placement", "peg_grid": "Peg insertion", "cube": "Cube stack",
+                   "handover": "Bimanual handover"}
 COVERAGE_COLUMNS = ("events", "events_per_demo", "retained", "total", "percent", "demos_covered",
                     "peak_below_eta")
 
@@ -67,6 +74,15 @@ class ReportConfig:
                                                                  ("ball", ("reach", "success")))
     default_measures: tuple[str, ...] = ("reach", "success")
     heldout_measures: tuple[str, ...] = ("reach", "moved", "success")
+    # the simulation benchmark (§IV "Simulation", Tables IV and V): its tasks in the paper's row order, the
+    # evaluation seeds whose success rates Table IV averages, and the held-out stage metrics of Table V
+    sim_tasks: tuple[str, ...] = ("fruit", "peg_grid", "cube", "handover")
+    eval_seeds: tuple[int, ...] = (0, 1, 42)
+    sim_stage_measures: tuple[tuple[str, tuple[str, ...]], ...] = (
+        ("fruit", ("stage_lift_0", "stage_lift_1")),
+        ("cube", ("stage_lift1_or_stack", "stage_stack1", "stage_lift2_or_stack")),
+        ("peg_grid", ("moved",)),
+    )
     primary_split: str = "primary"
     heldout_split: str = "heldout"
     rings_m: tuple[float, ...] = (0.150, 0.300)  # offset-figure reference rings (paper Fig. 4b)
@@ -178,26 +194,35 @@ def table_controls(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) ->
                         columns=[_label(p) for p in cfg.control_policies])
 
 
-def table_heldout(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
+def table_heldout(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig(),
+                  tasks: tuple[str, ...] | None = None,
+                  measures: tuple[tuple[str, tuple[str, ...]], ...] = ()) -> pd.DataFrame:
     """Held-out interaction (paper §V-B, Table V): per task measure, pooled rollout counts per
-    policy on the held-out split (seed ``primary_seed``), and the number of held-out
-    placement cases where the reference policy is higher / lower than each baseline (ties
-    omitted)."""
+    policy on the held-out split (seed ``primary_seed``), the reference policy's rate minus each
+    baseline's in percentage points, and the number of held-out placement cases where the
+    reference policy is higher / lower than each baseline (ties omitted). ``tasks`` (default:
+    ``cfg.tasks`` and any present) and per-task ``measures`` (default ``cfg.heldout_measures``)
+    choose the rows; a measure the log lacks renders as "—"."""
     s = _split(summary, cfg.heldout_split, cfg)
     s = s[s["seed"] == cfg.primary_seed] if not s.empty else s
     base = [p for p in cfg.main_policies if p != cfg.reference_policy]
-    cols = [_label(p) for p in cfg.main_policies] + [f"{_label(cfg.reference_policy)} vs. {_label(b)}" for b in base]
+    ref_label = _label(cfg.reference_policy)
+    cols = ([_label(p) for p in cfg.main_policies] + [f"{ref_label} − {_label(b)} (pp)" for b in base]
+            + [f"{ref_label} vs. {_label(b)}" for b in base])
     rows, index = [], []
-    for task in _tasks(s, cfg):
+    for task in (list(tasks) if tasks is not None else _tasks(s, cfg)):
         t = s[s["task"] == task] if not s.empty else s
-        for m in cfg.heldout_measures:
-            row = []
-            for p in cfg.main_policies:
-                g = t[t["policy"] == p] if not t.empty else t
-                row.append(MISSING if g.empty else f"{int(g[m].astype(bool).sum())}/{len(g)}")
-            ref = t[t["policy"] == cfg.reference_policy] if not t.empty else t
+        for m in dict(measures).get(task, cfg.heldout_measures):
+            have = m in t.columns
+            groups = {p: (t[t["policy"] == p] if have and not t.empty else t.iloc[0:0]) for p in cfg.main_policies}
+            row = [MISSING if g.empty else f"{int(g[m].astype(bool).sum())}/{len(g)}" for g in groups.values()]
+            ref = groups[cfg.reference_policy]
             for b in base:
-                other = t[t["policy"] == b] if not t.empty else t
+                other = groups[b]
+                row.append(MISSING if ref.empty or other.empty else
+                           f"{100 * (ref[m].astype(bool).mean() - other[m].astype(bool).mean()):+.1f}")
+            for b in base:
+                other = groups[b]
                 if ref.empty or other.empty:
                     row.append(MISSING)
                     continue
@@ -208,6 +233,60 @@ def table_heldout(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> 
             rows.append(row)
             index.append(_measure_label(task, m))
     return pd.DataFrame(rows, index=pd.Index(index, name="Task stage"), columns=cols)
+
+
+def seed_rates_cell(successes: list[int], trials: list[int]) -> str:
+    """One cell of Table IV (paper §IV "Simulation"): the mean and standard deviation of the
+    per-evaluation-seed success rates (population SD over the seeds, as the paper's cells
+    reproduce: e.g. 1, 1 and 22 of 75 give 10.7 ± 13.2 %), then the pooled count."""
+    rates = 100.0 * np.asarray(successes, float) / np.asarray(trials, float)
+    return f"{rates.mean():.1f} ± {rates.std(ddof=0):.1f} % ({int(sum(successes))}/{int(sum(trials))})"
+
+
+def _eval_seed_column(s: pd.DataFrame) -> str:
+    return "eval_seed" if "eval_seed" in s.columns else "session"
+
+
+def table_sim_success(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
+    """Table IV (paper §V, simulation): per simulation-benchmark task (rows) and policy, success
+    across the evaluation seeds (``seed_rates_cell``), primary split, training seed
+    ``primary_seed``; "—" where a task or policy has no trials."""
+    s = _split(summary, cfg.primary_split, cfg)
+    s = s[s["seed"] == cfg.primary_seed] if not s.empty else s
+    rows = []
+    for task in cfg.sim_tasks:
+        row = []
+        for p in cfg.main_policies:
+            g = s[(s["task"] == task) & (s["policy"] == p)] if not s.empty else s
+            if g.empty:
+                row.append(MISSING)
+                continue
+            per_seed = g.groupby(_eval_seed_column(g))["success"].agg(["sum", "count"])
+            row.append(seed_rates_cell(per_seed["sum"].astype(int).tolist(), per_seed["count"].tolist()))
+        rows.append(row)
+    return pd.DataFrame(rows, index=pd.Index([SIM_TASK_LABELS.get(t, t) for t in cfg.sim_tasks], name="Task"),
+                        columns=[_label(p) for p in cfg.main_policies])
+
+
+def sim_design_lines(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> list[str]:
+    """The rollout design each simulation-benchmark task was run with, read from its trials: evaluation
+    seeds, placements and sweeps (trials per placement and seed) per policy, primary and held-out."""
+    out = []
+    if summary is None or summary.empty:
+        return out
+    for task in cfg.sim_tasks:
+        for split in (cfg.primary_split, cfg.heldout_split):
+            g = _split(summary, split, cfg)
+            g = g[(g["task"] == task) & (g["seed"] == cfg.primary_seed)] if not g.empty else g
+            for p, h in (g.groupby("policy", sort=True) if not g.empty else []):
+                col = _eval_seed_column(h)
+                sweeps = h.groupby([col, "placement"]).size()
+                seeds = sorted(map(int, h[col].unique()))
+                n_sweeps = f"{sweeps.min()}" if sweeps.min() == sweeps.max() else f"{sweeps.min()}-{sweeps.max()}"
+                out.append(f"{task} {split}, {_label(p)}: {len(h)} rollouts = {len(seeds)} evaluation seeds "
+                           f"({col} {', '.join(map(str, seeds))}) x {h['placement'].nunique()} placements x "
+                           f"{n_sweeps} sweeps")
+    return out
 
 
 def table_approach(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
@@ -512,6 +591,12 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         ("table6_controls", "Table VI: three-seed controls, counts ordered by training seed "
          + "/".join(map(str, cfg.seeds)), table_controls(summary, cfg)),
         ("table_heldout", "Held-out interaction (in-hull placements)", table_heldout(summary, cfg)),
+        ("table4_sim_success", "Table IV: simulation task success across evaluation seeds "
+         + "/".join(map(str, cfg.eval_seeds)) + " (mean ± SD of the per-seed rates; pooled counts)",
+         table_sim_success(summary, cfg)),
+        ("table5_sim_heldout", "Table V: held-out stage metrics of the simulation tasks",
+         table_heldout(summary, cfg, tasks=tuple(t for t in cfg.sim_tasks if t in dict(cfg.sim_stage_measures)),
+                       measures=cfg.sim_stage_measures)),
         ("table_approach", "Approach: minimum fingertip distance (first 12 s) and failure phase",
          table_approach(summary, cfg)),
         ("table_attention", "Attention localisation before first tactile activation (first 9 s)",
@@ -535,6 +620,11 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         csv = tab.to_csv().encode()
         files.append(atomic_write_bytes(out / f"{name}.csv", csv))
         md += [f"## {title}", "", markdown_table(tab), ""]
+        if name == "table4_sim_success":
+            design = sim_design_lines(summary, cfg)
+            md += (["Design of these runs:", ""] + [f"- {line}" for line in design] + [""] if design else
+                   ["No simulation-benchmark task was run (design: seeds 0, 1, 42, each traversing the placement "
+                    "set; the paper's is three sweeps per seed).", ""])
 
     figs = []
     if has_log:
