@@ -7,6 +7,7 @@ import dagster as dg
 
 from .curves import CURVE_ASSETS
 from .evaluation import EVAL_ASSETS
+from .export import EXPORT_ASSETS
 from .labels import LABEL_ASSETS, LABEL_CHECKS
 from .raw import RAW_ASSETS, RAW_CHECKS
 from .resources import TacitSettings
@@ -31,7 +32,7 @@ def executor_for(name: str) -> dg.ExecutorDefinition:
 
 
 defs = dg.Definitions(
-    assets=[*RAW_ASSETS, *LABEL_ASSETS, *TRAINING_ASSETS, *EVAL_ASSETS, *CURVE_ASSETS],
+    assets=[*RAW_ASSETS, *LABEL_ASSETS, *TRAINING_ASSETS, *EVAL_ASSETS, *CURVE_ASSETS, *EXPORT_ASSETS],
     asset_checks=[*RAW_CHECKS, *LABEL_CHECKS],
     resources={"settings": TacitSettings()},
     executor=executor_for(os.environ.get(EXECUTOR_ENV, "in_process")),

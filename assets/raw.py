@@ -96,6 +96,10 @@ def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
                 raise ValueError(f"task {task}: recorded directory {recorded}: "
                                  "expected at least one <episode>.zarr store")
             source = f"recorded: {recorded}"
+        elif settings.lerobot_dirs.get(task):  # issue 10: a LeRobot v3 dataset, imported into the raw format
+            from .export import lerobot_raw_paths
+
+            paths, source = lerobot_raw_paths(context, settings, task)
         else:
             from tacit_pipeline.sim.cli import generate_dataset
 

@@ -29,6 +29,11 @@ class TacitSettings(dg.ConfigurableResource):
     camera_width: int = int(os.environ.get("TACIT_CAMERA_WIDTH", "424"))
     camera_height: int = int(os.environ.get("TACIT_CAMERA_HEIGHT", "240"))
     recorded_dirs: dict[str, str] = {}
+    # {task: LeRobot v3 dataset dir}: imported into the raw format (layout lerobot_import_dir) instead of
+    # simulating, then gated like recorded episodes; lerobot_mappings {task: mapping JSON} names its features
+    # (absent: the names of our own export), docs/data-format.md "LeRobot v3"
+    lerobot_dirs: dict[str, str] = {}
+    lerobot_mappings: dict[str, str] = {}
     profile: str = os.environ.get("TACIT_PROFILE", "cpu")
     # workspace crop of the camera clouds (world, m). None: each episode's own workspace box (the simulator's
     # task writes its table workspace into the episode attributes; recorded data may too).

@@ -23,6 +23,14 @@ class DataLayout:
         """Simulated raw episodes (``<episode>.zarr``)."""
         return self.task_dir(task) / "raw"
 
+    def lerobot_import_dir(self, task: str) -> Path:
+        """Raw episodes imported from the LeRobot v3 dataset of ``settings.lerobot_dirs``."""
+        return self.task_dir(task) / "raw_lerobot"
+
+    def lerobot_export(self, task: str) -> Path:
+        """The LeRobot v3 copy of the raw episodes (``meta/``, ``data/``, ``videos/``)."""
+        return self.task_dir(task) / "lerobot"
+
     def raw_manifest(self, task: str) -> Path:
         """The episode list of the last materialised raw asset."""
         return self.task_dir(task) / "raw_manifest.json"
