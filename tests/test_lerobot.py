@@ -29,6 +29,7 @@ from tacit_pipeline.sim.config import CameraConfig, SimConfig
 from tacit_pipeline.sim.expert import generate_demo
 
 from .factories import tree_digest
+from .label_factories import make_episode, schedule
 
 # RGB goes through lossy AV1 (yuv420p, crf 30): the bound on the mean absolute error per channel value
 # (0..255) of the decoded frames, and on its 99th percentile (edges and chroma subsampling of a 64 x 48 image)
@@ -299,3 +300,17 @@ def test_assets_export_then_import_through_the_raw_asset(raw, tmp_path):
     assert manifest["source"] == f"lerobot: {export}" and not manifest["rejected"]
     assert sorted(p.split("/")[-1] for p in manifest["episodes"]) == sorted(p.name for p in paths)
     assert all(p.startswith(str(imported.layout().lerobot_import_dir("ball").resolve())) for p in manifest["episodes"])
+
+
+def test_export_refuses_episodes_of_another_shape_and_keeps_the_earlier_export(tmp_path):
+    small = write_episode(tmp_path / "raw", make_episode(schedule(40, 3, [(10, 20, 0, 30)]), episode_id="small"))
+    large = write_episode(tmp_path / "raw", make_episode(schedule(40, 3, [(10, 20, 0, 30)]), episode_id="large",
+                                                         scale=2))
+    out = export_lerobot([small], tmp_path / "lerobot")
+    before = tree_digest(out)
+    with pytest.raises(LeRobotFormatError) as exc:
+        export_lerobot([small, large], out)
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith(f"LeRobot dataset {out}: episode 1 (large): field ")
+    assert "expected shape (40, 48, 64, 3)" in msg and "got (40, 96, 128, 3)" in msg, msg
+    assert tree_digest(out) == before

@@ -111,6 +111,8 @@ class LeRobotExportConfig:
     crf: int = 30
     gop: int = 2  # frames between keyframes
     stats_sample_rows: int = 10_000  # rows per episode and feature kept for the stats' quantiles
+    image_stats_frames: int = 50  # frames per episode the RGB and depth statistics sample (LeRobot samples images)
+    image_stats_size: int = 150  # ... at a pixel stride that brings the longer side to at most this (LeRobot's 150)
     quantiles: tuple[float, ...] = (0.01, 0.10, 0.50, 0.90, 0.99)
     robot_type: str = "tacit_fr3_leap"  # info.json robot_type
     episode_task: dict[str, str] = field(default_factory=dict)  # raw task -> LeRobot task string (default: as is)
@@ -259,18 +261,30 @@ class RunningStats:
         return res
 
 
+def image_rows(config: LeRobotExportConfig, channels: int):
+    """(N, channels) pixel rows of a sample of an episode's (T, H, W[, C]) images: at most
+    ``image_stats_frames`` evenly spaced frames, every k-th row and column (longer side <= ``image_stats_size``)."""
+    def rows(v: np.ndarray) -> np.ndarray:
+        T, H, W = v.shape[:3]
+        frames = np.unique(np.linspace(0, T - 1, min(T, config.image_stats_frames)).astype(int))
+        step = max(1, -(-max(H, W) // config.image_stats_size))
+        return v[frames, ::step, ::step].reshape(-1, channels)
+
+    return rows
+
+
 def feature_stats(features: dict[str, dict], config: LeRobotExportConfig) -> dict[str, RunningStats]:
-    """One accumulator per feature, reduced as LeRobot reduces it: per element over frames for
-    arrays, per channel over frames and pixels for the video (scaled to [0, 1]); the depth image
-    over all pixels (shape (1,)), to keep stats.json small (LeRobot's per-pixel reduction would
-    store 9 statistics of every pixel)."""
+    """One accumulator per feature, reduced as LeRobot reduces it: per element over every frame for
+    arrays; per channel over sampled frames and pixels for the video (scaled to [0, 1]); the depth
+    image over sampled pixels too, as one channel (shape (1,)): LeRobot's per-element reduction of an
+    array feature would store 10 statistics of every pixel."""
     out = {}
     for key, ft in features.items():
         shape = list(ft["shape"])
         if ft["dtype"] == "video":
-            out[key] = RunningStats(lambda v: v.reshape(-1, v.shape[-1]), [shape[-1], 1, 1], config, 255.0)
+            out[key] = RunningStats(image_rows(config, shape[-1]), [shape[-1], 1, 1], config, 255.0)
         elif key == FEATURES["depth"]:
-            out[key] = RunningStats(lambda v: v.reshape(-1, 1), [1], config)
+            out[key] = RunningStats(image_rows(config, 1), [1], config)
         else:
             out[key] = RunningStats(lambda v: v.reshape(v.shape[0], -1), shape, config)
     return out
@@ -442,6 +456,10 @@ def export_lerobot(episodes: list[str | os.PathLike], out: str | os.PathLike,
                 })
                 calibrations.append(calibration_record(ep, i))
                 total += ep.n_frames
+        except BaseException:
+            if video is not None:
+                video.close()  # flushed and closed: the temporary directory goes, the handle with it
+            raise
         finally:
             if writer is not None:
                 writer.close()
