@@ -127,6 +127,11 @@ def _calibration_lookup(calib: Any) -> dict:
     return {"default": calib}
 
 
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0][:200]}" if text else type(exc).__name__
+
+
 # ---------------------------------------------------------------- arrow columns
 
 
@@ -189,6 +194,9 @@ class _Reader:
         if not version.startswith("v3."):
             self.fail(None, f"{INFO_PATH} 'codebase_version'", "v3.x (LeRobot v3)", repr(version))
         self.features = self.info.get("features") or {}
+        for key in ("data_path", "video_path"):
+            if not isinstance(self.info.get(key), str):
+                self.fail(None, f"{INFO_PATH} '{key}'", "a path template", repr(self.info.get(key)))
         self.fps = self.info.get("fps")
         if isinstance(self.fps, bool) or not isinstance(self.fps, (int, float)) or self.fps <= 0:
             self.fail(None, f"{INFO_PATH} 'fps'", "a positive frame rate", repr(self.fps))
@@ -212,13 +220,19 @@ class _Reader:
             self.fail(None, "meta/episodes", "chunk-*/file-*.parquet files", "none")
         rows = []
         for f in files:
-            rows += pq.read_table(str(f)).to_pylist()
+            rows += self._read_parquet(None, f).to_pylist()
         for r in rows:
             for c in EPISODE_COLUMNS:
                 if c not in r or r[c] is None:
                     self.fail(r.get("episode_index", "?"), f"meta/episodes '{c}'", "a value", "none")
         rows.sort(key=lambda r: r["episode_index"])
         return rows
+
+    def _read_parquet(self, episode, path: Path) -> pa.Table:
+        try:
+            return pq.read_table(str(path))
+        except (OSError, pa.ArrowException) as exc:
+            self.fail(episode, str(path.relative_to(self.dir)), "a readable parquet file", _first_line(exc))
 
     def feature(self, role: str) -> str | None:
         """The LeRobot key of ``role``, or None for an optional role the dataset does not have."""
@@ -234,7 +248,7 @@ class _Reader:
         if self._file is None or self._file[0] != path:
             if not path.exists():
                 self.fail(i, "data file", f"{rel}", "none")
-            self._file = (path, pq.read_table(str(path)))
+            self._file = (path, self._read_parquet(i, path))
         table = self._file[1]
         for key in keys:
             if key not in table.column_names:
@@ -275,7 +289,7 @@ class _Reader:
             calib = lookup.get(i, lookup.get("default"))
             if calib is not None:
                 break
-        if calib is None:
+        if not isinstance(calib, dict):
             self.fail(i, "calibration", f"{', '.join(CALIBRATION_FIELDS)} from the mapping or {SIDECAR}", "none")
         shapes = {"intrinsics": (3, 3), "extrinsic": (4, 4), "taxel_positions": (*TAXEL_GRID, 3),
                   "sensor_to_fingertip": (S, 4, 4)}
@@ -309,7 +323,10 @@ class _Reader:
         path = self.dir / rel
         if not path.exists():
             self.fail(i, f"feature '{key}'", f"the video file {rel}", "none")
-        frames = decode_video(path, float(row[cols[2]]), float(row[cols[3]]), self.config.timestamp_tolerance_s)
+        try:
+            frames = decode_video(path, float(row[cols[2]]), float(row[cols[3]]), self.config.timestamp_tolerance_s)
+        except Exception as exc:  # noqa: BLE001 - PyAV raises its own error kinds for a damaged file
+            self.fail(i, f"feature '{key}'", f"a decodable video {rel}", _first_line(exc))
         if len(frames) != T:
             self.fail(i, f"feature '{key}'", f"{T} frames (meta/episodes 'length') in [{row[cols[2]]}, "
                       f"{row[cols[3]]}) s of {rel}", len(frames))
