@@ -8,6 +8,7 @@ import dagster as dg
 from .curves import CURVE_ASSETS
 from .episodes import EPISODE_ASSETS, EPISODE_SENSORS
 from .evaluation import EVAL_ASSETS
+from .export import EXPORT_ASSETS
 from .labels import LABEL_ASSETS, LABEL_CHECKS
 from .raw import RAW_ASSETS, RAW_CHECKS
 from .resources import TacitSettings
@@ -32,7 +33,8 @@ def executor_for(name: str) -> dg.ExecutorDefinition:
 
 
 defs = dg.Definitions(
-    assets=[*RAW_ASSETS, *EPISODE_ASSETS, *LABEL_ASSETS, *TRAINING_ASSETS, *EVAL_ASSETS, *CURVE_ASSETS],
+    assets=[*RAW_ASSETS, *EPISODE_ASSETS, *LABEL_ASSETS, *TRAINING_ASSETS, *EVAL_ASSETS, *CURVE_ASSETS,
+            *EXPORT_ASSETS],
     asset_checks=[*RAW_CHECKS, *LABEL_CHECKS],
     sensors=EPISODE_SENSORS,
     resources={"settings": TacitSettings()},

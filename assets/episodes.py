@@ -63,9 +63,14 @@ def episode_fault_line(name: str, exc: BaseException) -> str:
 
 
 def source_dir(settings: TacitSettings, task: str) -> Path:
-    """Where the episode stores of ``task`` live: its recorded directory, else the simulator's."""
+    """Where the episode stores of ``task`` live, in the raw asset's order of sources: its recorded
+    directory, else its LeRobot import, else the simulator's."""
     recorded = settings.recorded_dirs.get(task)
-    return Path(recorded) if recorded else settings.sim_raw_dir(task)
+    if recorded:
+        return Path(recorded)
+    if settings.lerobot_dirs.get(task):
+        return settings.layout().lerobot_import_dir(task)
+    return settings.sim_raw_dir(task)
 
 
 def episode_name(path: str | Path) -> str:
