@@ -18,6 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from assets.definitions import defs
+from assets.episodes import EPISODE_PARTITIONS, registered_episodes
 from assets.resources import TacitSettings
 from tacit_pipeline.episodes.format import read_episode, write_episode
 from tacit_pipeline.episodes.validate import gate_episodes
@@ -278,11 +279,13 @@ def test_clis(raw, exported, tmp_path, capsys):
 def test_assets_export_then_import_through_the_raw_asset(raw, tmp_path):
     _, paths = raw
 
-    def run(settings, selection):
-        job = dg.define_asset_job("lerobot", selection=selection)
+    def run(settings, selection, instance=None, partition_key=None):
+        part = EPISODE_PARTITIONS["ball"] if partition_key else None
+        job = dg.define_asset_job("lerobot", selection=selection, partitions_def=part)
         d = dg.Definitions(assets=defs.assets, asset_checks=defs.asset_checks, jobs=[job],
                            resources={"settings": settings})
-        res = d.resolve_job_def("lerobot").execute_in_process(instance=dg.DagsterInstance.ephemeral())
+        res = d.resolve_job_def("lerobot").execute_in_process(instance=instance or dg.DagsterInstance.ephemeral(),
+                                                              partition_key=partition_key)
         assert res.success
         return res
 
@@ -295,11 +298,20 @@ def test_assets_export_then_import_through_the_raw_asset(raw, tmp_path):
     assert (export / "meta/info.json").exists()
 
     imported = TacitSettings(root=str(tmp_path / "data2"), lerobot_dirs={"ball": str(export)})
-    run(imported, [dg.AssetKey(["ball", "raw_demonstrations"])])
-    manifest = json.loads(imported.manifest_path("ball").read_text())
-    assert manifest["source"] == f"lerobot: {export}" and not manifest["rejected"]
-    assert sorted(p.split("/")[-1] for p in manifest["episodes"]) == sorted(p.name for p in paths)
-    assert all(p.startswith(str(imported.layout().lerobot_import_dir("ball").resolve())) for p in manifest["episodes"])
+    with dg.instance_for_test() as instance:
+        run(imported, [dg.AssetKey(["ball", "raw_demonstrations"])], instance)
+        manifest = json.loads(imported.manifest_path("ball").read_text())
+        assert manifest["source"] == f"lerobot: {export}" and not manifest["rejected"]
+        assert sorted(p.split("/")[-1] for p in manifest["episodes"]) == sorted(p.name for p in paths)
+        assert all(p.startswith(str(imported.layout().lerobot_import_dir("ball").resolve()))
+                   for p in manifest["episodes"])
+        # then the same assets as simulated episodes: one episode partition, the task's labels
+        names = registered_episodes(instance, "ball")
+        assert sorted(names) == sorted(p.name.removesuffix(".zarr") for p in paths)
+        run(imported, [dg.AssetKey(["ball", "episode_labels"])], instance, partition_key=names[0])
+        res = run(imported, [dg.AssetKey(["ball", "labels"])], instance)
+    md = res.asset_materializations_for_node("ball__labels")[0].metadata
+    assert md["episodes"].value == 2 and md["reused_partitions"].value == 1 and md["labelled_in_this_run"].value == 1
 
 
 def test_export_refuses_episodes_of_another_shape_and_keeps_the_earlier_export(tmp_path):
