@@ -27,7 +27,9 @@ DAGSTER = Path(sys.executable).parent / "dagster"
 PARTITIONS = ("tacit|1", "tacit|2")  # two training seeds of one policy: two checkpoints, one training set
 STEP = "ball__policy"
 RUN_TIMEOUT_S = 300
-TRAIN_STEPS = 60  # long enough that the second run starts (imports and all) while the first trains
+# training steps of the first and the second partition: the first trains long enough that the second run starts
+# (imports and all, on a loaded machine too) and reaches the pool while the first still holds the slot
+TRAIN_STEPS = (150, 10)
 POLL_S = 0.2
 POOLED = {"policy", "rollouts", "heldout_rollouts", "learning_curves"}
 
@@ -63,17 +65,17 @@ def test_two_training_partitions_never_overlap_with_a_gpu_limit_of_one(tmp_path,
     ts = DataLayout(str(data)).training_set("ball")
     ts.parent.mkdir(parents=True)
     write_training_set(ts, policy_config("tacit", "cpu"))  # the real training asset, on synthetic data
-    env = dict(os.environ, DAGSTER_HOME=str(home), TACIT_DATA_ROOT=str(data), TACIT_TRAIN_MAX_STEPS=str(TRAIN_STEPS),
-               OMP_NUM_THREADS="1")
+    env = dict(os.environ, DAGSTER_HOME=str(home), TACIT_DATA_ROOT=str(data), OMP_NUM_THREADS="1")
     for cmd in (["instance", "migrate"], ["instance", "concurrency", "set", GPU_POOL, "1"]):  # the documented commands
         subprocess.run([str(DAGSTER), *cmd], cwd=ROOT, env=env, check=True, capture_output=True)
-    launch = lambda p: subprocess.Popen(  # noqa: E731
+    launch = lambda p, steps: subprocess.Popen(  # noqa: E731
         [str(DAGSTER), "asset", "materialize", "-m", "assets.definitions", "--select", "ball/policy", "--partition",
-         p], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+         p], cwd=ROOT, env=dict(env, TACIT_TRAIN_MAX_STEPS=str(steps)), stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True)
     # The second is launched once the first holds the slot: Dagster 1.13's slot claim is check-then-update
     # (claim_concurrency_slot), so two steps claiming in the same instant can both win it (seen here once,
     # on a loaded machine). A pool limits steps that start apart, not a simultaneous race.
-    first = launch(PARTITIONS[0])
+    first = launch(PARTITIONS[0], TRAIN_STEPS[0])
     monkeypatch.setenv("DAGSTER_HOME", str(home))
     deadline = time.monotonic() + RUN_TIMEOUT_S
     with dg.DagsterInstance.get() as instance:
@@ -81,7 +83,7 @@ def test_two_training_partitions_never_overlap_with_a_gpu_limit_of_one(tmp_path,
                       for r in instance.get_runs()):
             assert first.poll() is None and time.monotonic() < deadline, "the first run never started its step"
             time.sleep(POLL_S)
-    procs = [first, launch(PARTITIONS[1])]
+    procs = [first, launch(PARTITIONS[1], TRAIN_STEPS[1])]
     outputs = [p.communicate(timeout=RUN_TIMEOUT_S)[0] for p in procs]
     for p, out in zip(procs, outputs):
         assert p.returncode == 0, out[-3000:]
