@@ -205,6 +205,18 @@ class VisuotactileDiffusionPolicy(nn.Module):
         return cache[key]
 
     @torch.no_grad()
+    def attention_weights(self, obs: dict) -> torch.Tensor:
+        """Eq. 8 weights w of each hand's head over the camera points of ``obs``, (B, arms, n_camera)
+        (a batch of 1 for one unbatched observation): the encoder alone, no diffusion sampling; the
+        same weights as ``predict_action``'s ``attention_weights``. For viewers and diagnostics."""
+        c = self.config
+        if not c.use_attention:
+            raise ValueError(f"policy {c.name}: attention weights: expected a policy with an attention head "
+                             f"(tacit, tacit_contact, a2_5_attention_unsupervised), got use_attention False")
+        _, heads = self.encode(obs)
+        return torch.stack([h["weights"][:, :c.n_camera] for h in heads], dim=1)
+
+    @torch.no_grad()
     def predict_action(self, obs: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """DDIM sampling (10 steps) of the 20-step action chunk, returned in original units."""
         c = self.config

@@ -256,6 +256,21 @@ def test_predict_action_shapes_and_units(name, arms):
             assert torch.equal(out["attention_peak"][b, a], xyz[b, top[b, a]])
 
 
+@pytest.mark.parametrize("arms", [1, 2])
+def test_attention_weights_accessor_matches_predict_action(arms):
+    """The encoder-only accessor gives predict_action's weights (softmax over camera points, per hand)."""
+    p = tiny("tacit", arms).eval()
+    obs = make_batch(p.config, 3, seed=5)["obs"]
+    w = p.attention_weights(obs)
+    assert w.shape == (3, arms, p.config.n_camera)
+    assert torch.equal(w, p.predict_action(obs, generator=gen(0))["attention_weights"])
+    assert torch.allclose(w.sum(-1), torch.ones(3, arms))
+    single = {"point_cloud": obs["point_cloud"][0].numpy(), "agent_pos": obs["agent_pos"][0].numpy()}
+    assert torch.equal(p.attention_weights(single), w[:1])
+    with pytest.raises(ValueError, match="attention head"):
+        tiny("a2_vt_fusion").attention_weights(obs)
+
+
 def test_bad_inputs_raise_value_error():
     with pytest.raises(ValueError, match="policy"):
         make_policy("a3_magic")
