@@ -11,6 +11,7 @@ from .labels import LABEL_ASSETS, LABEL_CHECKS
 from .raw import RAW_ASSETS, RAW_CHECKS
 from .resources import TacitSettings
 from .training import TRAINING_ASSETS
+from .viewer import VIEWER_ASSETS
 
 EXECUTOR_ENV = "TACIT_EXECUTOR"
 EXECUTORS = ("in_process", "k8s")
@@ -31,7 +32,7 @@ def executor_for(name: str) -> dg.ExecutorDefinition:
 
 
 defs = dg.Definitions(
-    assets=[*RAW_ASSETS, *LABEL_ASSETS, *TRAINING_ASSETS, *EVAL_ASSETS, *CURVE_ASSETS],
+    assets=[*RAW_ASSETS, *LABEL_ASSETS, *TRAINING_ASSETS, *EVAL_ASSETS, *CURVE_ASSETS, *VIEWER_ASSETS],
     asset_checks=[*RAW_CHECKS, *LABEL_CHECKS],
     resources={"settings": TacitSettings()},
     executor=executor_for(os.environ.get(EXECUTOR_ENV, "in_process")),

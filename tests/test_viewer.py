@@ -175,35 +175,85 @@ def test_without_rerun_the_library_imports_and_the_viewer_names_the_extra(monkey
         rv.write_episode_recording(ep, episode_labels(ep), tmp_path / "a.rrd")
 
 
-def test_cli_with_a_trained_tacit_checkpoint_logs_its_attention(tmp_path, capsys):
-    """tacit-view with a checkpoint: labels rebuilt with the checkpoint's observation config, and the
-    logged weights are the policy's own over each logged frame's camera cloud."""
-    from policies.train import load_policy, train
-    from policies.view import main
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A data root as the assets leave it after ``ball/labels`` and ``ball/policy`` tacit|1: the raw
+    episode and its manifest, the label store and a tiny TACIT trained 2 steps on 24-point clouds."""
+    from assets.resources import TacitSettings, write_json_atomic
+    from assets.training import checkpoint_dir
+    from policies.train import train
     from tacit_pipeline.episodes.format import write_episode
-    from tacit_pipeline.labels.training_set import write_training_set
+    from tacit_pipeline.labels.training_set import write_labels_store, write_training_set
 
     from .policy_factories import tiny_train_config
 
+    root = tmp_path_factory.mktemp("data")
+    settings = TacitSettings(root=str(root))
     ep = episode_with_forces()
-    cfg = ObservationConfig(cloud=CloudConfig(n_camera=24, n_dp3=30))
-    cfg = with_calibration_workspace(cfg, episode_calibration(ep))
+    cfg = with_calibration_workspace(ObservationConfig(cloud=CloudConfig(n_camera=24, n_dp3=30)),
+                                     episode_calibration(ep))
+    record = observation_record(cfg, episode_calibration(ep))
     lb = episode_labels(ep, cfg)
-    ts = write_training_set(tmp_path / "train.zarr", [lb], [ep],
-                            observation=observation_record(cfg, episode_calibration(ep)))
+    store = write_episode(settings.sim_raw_dir("ball"), ep)
+    write_json_atomic(settings.manifest_path("ball"), {"episodes": [str(store)]})
+    write_labels_store(settings.layout().labels("ball"), [lb], observation=record)
+    ts = write_training_set(root / "train.zarr", [lb], [ep], observation=record)
     tcfg = tiny_train_config(steps=2, checkpoint_every=2, n_camera=24, n_tactile_per_arm=900, a1_single=30)
-    result = train("tacit", ts, tmp_path / "tacit", config=tcfg, seed=1, device="cpu")
-    store = write_episode(tmp_path / "raw", ep)
+    result = train("tacit", ts, checkpoint_dir(settings, "ball", "tacit", 1), config=tcfg, seed=1, device="cpu")
+    return settings, store, lb, result.checkpoint_path
+
+
+def policy_weights(checkpoint: str, lb, frame: int) -> np.ndarray:
+    from policies.train import load_policy
+
+    obs = {"point_cloud": lb.point_cloud[[frame]], "agent_pos": lb.agent_pos[[frame]]}
+    return load_policy(checkpoint).attention_weights(obs).numpy()[0, 0]
+
+
+def test_cli_with_a_trained_tacit_checkpoint_logs_its_attention(trained, tmp_path, capsys):
+    """tacit-view with a checkpoint: labels rebuilt with the checkpoint's observation config, and the
+    logged weights are the policy's own over each logged frame's camera cloud."""
+    from policies.view import main
+
+    _, store, lb, checkpoint = trained
     out = tmp_path / "view.rrd"
-    assert main([str(store), str(out), "--checkpoint", result.checkpoint_path, "--stride", "10", "--no-rgb"]) == 0
+    assert main([str(store), str(out), "--checkpoint", checkpoint, "--stride", "10", "--no-rgb"]) == 0
     assert f"rerun {out}" in capsys.readouterr().out
     ents = rv.recording_entities(out)
     weights = dict(rows(ents[rv.hand_path(0, "attention")], "weight"))
     assert sorted(weights) == [0, 10, 20, 30, 40, 50]
-    expected = load_policy(result.checkpoint_path).attention_weights(
-        {"point_cloud": lb.point_cloud[[30]], "agent_pos": lb.agent_pos[[30]]}).numpy()
-    np.testing.assert_allclose(weights[30], expected[0, 0], rtol=1e-5, atol=1e-7)
-    cloud = dict(rows(ents[rv.CLOUD], "Points3D:positions"))
-    assert len(cloud[30]) == 24
+    np.testing.assert_allclose(weights[30], policy_weights(checkpoint, lb, 30), rtol=1e-5, atol=1e-7)
+    assert len(dict(rows(ents[rv.CLOUD], "Points3D:positions"))[30]) == 24
+    assert rv.IMAGE in ents and not rows(ents[rv.IMAGE], "EncodedImage:blob")  # --no-rgb
     assert main([str(store), str(tmp_path / "x.rrd"), "--checkpoint", str(tmp_path / "missing.pt")]) == 2
     assert "checkpoint" in capsys.readouterr().err
+
+
+def test_episode_view_asset_writes_the_first_labelled_episode_with_tacits_attention(trained):
+    import dagster as dg
+
+    from assets.viewer import episode_view_asset
+
+    settings, _, lb, checkpoint = trained
+    result = dg.materialize([episode_view_asset("ball")], resources={"settings": settings},
+                            instance=dg.DagsterInstance.ephemeral(),
+                            run_config={"ops": {"ball__episode_view": {"config": {"stride": 5}}}})
+    assert result.success
+    md = result.asset_materializations_for_node("ball__episode_view")[0].metadata
+    path = Path(md["path"].value)
+    assert path == settings.layout().episode_view("ball", lb.episode_id) and path.exists()
+    assert md["open_with"].value == f"`rerun {path.resolve()}`"
+    assert checkpoint in md["attention"].value and "step 2" in md["attention"].value
+    ents = rv.recording_entities(path)
+    assert f"- `{rv.hand_path(0, 'attention')}`" in md["entities"].value
+    weights = dict(rows(ents[rv.hand_path(0, "attention")], "weight"))
+    assert sorted(weights) == list(range(0, 60, 5))
+    np.testing.assert_allclose(weights[45], policy_weights(checkpoint, lb, 45), rtol=1e-5, atol=1e-7)
+    assert len(rows(ents[rv.IMAGE], "EncodedImage:blob")) == 12  # RGB frames by default
+    none = dg.materialize([episode_view_asset("ball")], resources={"settings": settings},
+                          instance=dg.DagsterInstance.ephemeral(),
+                          run_config={"ops": {"ball__episode_view": {"config": {
+                              "stride": 20, "rgb": False, "attention_policy": "tacit_contact"}}}})
+    md = none.asset_materializations_for_node("ball__episode_view")[0].metadata
+    assert md["attention"].value.startswith("none: no checkpoint at") and "tacit_contact|1" in md["attention"].value
+    assert rv.hand_path(0, "attention") not in rv.recording_entities(path)

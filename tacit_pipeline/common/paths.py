@@ -37,6 +37,10 @@ class DataLayout:
     def label_coverage(self, task: str) -> Path:
         return self.task_dir(task) / "label_coverage.csv"
 
+    def episode_view(self, task: str, episode_id: str) -> Path:
+        """The Rerun recording of one episode (``<task>/episode_view`` asset, ``tacit-view``)."""
+        return self.task_dir(task) / "views" / f"{episode_id}.rrd"
+
     def training_set(self, task: str) -> Path:
         """The DP3 replay-buffer training set."""
         return self.task_dir(task) / "training_set.zarr"
