@@ -68,6 +68,11 @@ def policy_asset(task: str) -> dg.AssetsDefinition:
         result = train(name, training_set_path(settings, task), out, profile=settings.profile, seed=seed,
                        log=log, observe_every=every, device="auto", config=cfg, restart=settings.train_restart)
         hist = pd.DataFrame(result.loss_history)
+        curves = {}
+        if result.tensorboard_dir is not None:  # TensorBoard event files of the same records (TrainConfig.tensorboard)
+            curves = {"tensorboard": dg.MetadataValue.path(result.tensorboard_dir),
+                      "tensorboard_command": dg.MetadataValue.md(
+                          f"`tensorboard --logdir {Path(result.tensorboard_dir).resolve()}`")}
         return dg.MaterializeResult(metadata={
             "policy": name, "seed": seed, "profile": result.profile, "steps": result.steps,
             "resumed_from_step": result.resumed_from_step,
@@ -79,6 +84,7 @@ def policy_asset(task: str) -> dg.AssetsDefinition:
             "loss_curve": png_markdown(plot_loss_curve(result.loss_history, f"{task} {name} seed {seed}"),
                                        "loss curve"),
             "checkpoint": dg.MetadataValue.path(result.checkpoint_path),
+            **curves,
         })
 
     return _asset

@@ -184,6 +184,7 @@ class TrainConfig:
     val_every: int = 0  # steps between validation records (0: only at the end when val_episodes > 0)
     val_windows: int = 64  # windows per split evaluated open loop (fixed, evenly spaced)
     snapshot_steps: tuple[int, ...] = ()  # keep a loadable checkpoint copy at each of these steps
+    tensorboard: bool = True  # TensorBoard event files of every loss-history record in <out_dir>/tensorboard/
     # --- speed of a step (issue 8 item 4; ours, opt-in: changes the numerics) ---
     autocast_bf16: bool = False  # forward + loss under torch.autocast(bfloat16) (AMX-BF16 CPUs, CUDA)
 

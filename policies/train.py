@@ -10,6 +10,13 @@ history; it is written aside and moved into place with ``os.replace`` every
 ``checkpoint_every`` steps and at the end. A killed run resumes from it and finishes with the
 same weights as an uninterrupted one.
 
+TensorBoard (``TrainConfig.tensorboard``, on by default): every loss-history record is also written
+as scalars to ``<out_dir>/tensorboard/`` (``tensorboard_tags``: losses, learning rate, validation and
+training-split open-loop figures when a validation split is set, throughput). A resumed run appends
+to the same directory with ``purge_step`` = the checkpoint's step + 1, so TensorBoard drops what a
+killed run logged after its last checkpoint and shows one unbroken curve; a run from step 0 purges
+every earlier event. The writer touches no random state: the weights are those of a run without it.
+
 Resume says what it does. A checkpoint is resumed when its identity (policy, seed, training
 data, every ``TrainConfig`` field except ``RESUME_COMPATIBLE_FIELDS``) matches the run: a
 larger step budget extends a finished run from its last step, with the same weights as an
@@ -37,11 +44,12 @@ from .policy import VisuotactileDiffusionPolicy
 CHECKPOINT_NAME = "checkpoint.pt"
 CHECKPOINT_FORMAT = "tacit-policy-checkpoint-v1"
 SNAPSHOT_DIR = "snapshots"
+TENSORBOARD_DIR = "tensorboard"
 # TrainConfig fields a checkpoint may differ in and still be resumed: they do not change the
 # weights of the steps already taken (the step budget, how often to checkpoint, log, validate or
 # keep snapshots).
 RESUME_COMPATIBLE_FIELDS = ("max_steps", "checkpoint_every", "observe_every", "val_every", "val_windows",
-                            "snapshot_steps")
+                            "snapshot_steps", "tensorboard")
 RESTART_HINT = "set restart (settings.train_restart, TACIT_TRAIN_RESTART=1) to train from step 0"
 
 
@@ -63,6 +71,7 @@ class TrainResult:
     resumed_from_step: int = 0
     device: str = "cpu"
     snapshots: dict = field(default_factory=dict)  # step -> checkpoint path of each kept snapshot
+    tensorboard_dir: str | None = None  # TensorBoard event files of the run (None: TrainConfig.tensorboard off)
 
 
 def snapshot_paths(out_dir: str | os.PathLike) -> dict[int, str]:
@@ -71,6 +80,31 @@ def snapshot_paths(out_dir: str | os.PathLike) -> dict[int, str]:
     if not d.is_dir():
         return {}
     return {int(p.stem[len("step"):]): str(p) for p in sorted(d.glob("step*.pt"))}
+
+
+def tensorboard_tags(record: dict) -> dict[str, float]:
+    """TensorBoard scalar tags of one loss-history record (or log dict): ``loss/<term>`` (total,
+    diffusion, attention), ``lr``, ``validation/<figure>`` and ``train_split/<figure>`` (open-loop
+    figures of the validation and training splits), ``perf/samples_per_second``."""
+    names = {"loss": "loss/total", "diffusion": "loss/diffusion", "attention": "loss/attention", "lr": "lr",
+             "samples_per_second": "perf/samples_per_second"}
+    out = {}
+    for key, value in record.items():
+        if key in names:
+            out[names[key]] = float(value)
+        elif key.startswith("val_"):
+            out[f"validation/{key[len('val_'):]}"] = float(value)
+        elif key.startswith("train_"):
+            out[f"train_split/{key[len('train_'):]}"] = float(value)
+    return out
+
+
+def tensorboard_writer(out_dir: str | os.PathLike, start_step: int):
+    """A ``SummaryWriter`` on ``<out_dir>/tensorboard/`` that purges every event after ``start_step``
+    (the step training continues from; 0 for a run from scratch)."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    return SummaryWriter(log_dir=str(Path(out_dir) / TENSORBOARD_DIR), purge_step=int(start_step) + 1)
 
 
 def ema_decay(step: int, power: float, inv_gamma: float, lo: float, hi: float) -> float:
@@ -363,47 +397,59 @@ def _train(policy_name: str, training_set_path, out_dir, cfg: TrainConfig, pcfg,
         return out
 
     policy.train()
+    writer = tensorboard_writer(out_dir, step) if cfg.tensorboard else None
     t0 = time.perf_counter()
-    for step_idx in range(step, total):
-        batch = sampler.batch(step_idx, dev)
-        gen = step_generator(seed, step_idx, dev)
-        batch["obs"]["agent_pos"] = augment_state(batch["obs"]["agent_pos"], state_stats, cfg.state_noise_std,
-                                                  cfg.state_dropout, gen)
-        for group in opt.param_groups:
-            group["lr"] = cfg.lr * lr_factor(step_idx, cfg.lr_schedule, cfg.lr_warmup_steps, cfg.schedule_steps)
-        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=cfg.autocast_bf16):
-            losses = policy.compute_loss(batch, generator=gen)
-        opt.zero_grad(set_to_none=True)
-        losses["loss"].backward()
-        opt.step()
-        if ema is not None:
-            ema_update(ema, policy, ema_decay(step_idx, cfg.ema_power, cfg.ema_inv_gamma, cfg.ema_min, cfg.ema_max))
-        step = step_idx + 1
-        for k, v in losses.items():
-            acc[k] = acc.get(k, 0.0) + float(v.detach())
-        acc["n"] = acc.get("n", 0) + 1
-        record = None
-        if step % cfg.observe_every == 0 or step == total:
-            n = acc.pop("n")
-            record = {"step": step, "lr": opt.param_groups[0]["lr"], **{k: v / n for k, v in acc.items()}}
-            if val_sampler is not None and ((cfg.val_every and step % cfg.val_every == 0) or step == total):
-                record.update(validation())
-            history.append(record)
-            acc = {}
-        if step % cfg.checkpoint_every == 0 or step == total:
-            checkpoint()
-        if step in cfg.snapshot_steps:
-            checkpoint(Path(out_dir) / SNAPSHOT_DIR / f"step{step:07d}.pt")
-        if record is not None and log is not None:
-            elapsed = time.perf_counter() - t0
-            log({**record, "total_steps": total,
-                 "samples_per_second": (step - resumed_from) * cfg.batch_size / max(elapsed, 1e-9)})
+    try:
+        for step_idx in range(step, total):
+            batch = sampler.batch(step_idx, dev)
+            gen = step_generator(seed, step_idx, dev)
+            batch["obs"]["agent_pos"] = augment_state(batch["obs"]["agent_pos"], state_stats, cfg.state_noise_std,
+                                                      cfg.state_dropout, gen)
+            for group in opt.param_groups:
+                group["lr"] = cfg.lr * lr_factor(step_idx, cfg.lr_schedule, cfg.lr_warmup_steps, cfg.schedule_steps)
+            with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=cfg.autocast_bf16):
+                losses = policy.compute_loss(batch, generator=gen)
+            opt.zero_grad(set_to_none=True)
+            losses["loss"].backward()
+            opt.step()
+            if ema is not None:
+                ema_update(ema, policy, ema_decay(step_idx, cfg.ema_power, cfg.ema_inv_gamma, cfg.ema_min, cfg.ema_max))
+            step = step_idx + 1
+            for k, v in losses.items():
+                acc[k] = acc.get(k, 0.0) + float(v.detach())
+            acc["n"] = acc.get("n", 0) + 1
+            record = None
+            if step % cfg.observe_every == 0 or step == total:
+                n = acc.pop("n")
+                record = {"step": step, "lr": opt.param_groups[0]["lr"], **{k: v / n for k, v in acc.items()}}
+                if val_sampler is not None and ((cfg.val_every and step % cfg.val_every == 0) or step == total):
+                    record.update(validation())
+                history.append(record)
+                acc = {}
+                if writer is not None:
+                    rate = (step - resumed_from) * cfg.batch_size / max(time.perf_counter() - t0, 1e-9)
+                    for tag, value in tensorboard_tags({**record, "samples_per_second": rate}).items():
+                        writer.add_scalar(tag, value, step)
+            if step % cfg.checkpoint_every == 0 or step == total:
+                if writer is not None:
+                    writer.flush()  # on disk whatever the checkpoint covers
+                checkpoint()
+            if step in cfg.snapshot_steps:
+                checkpoint(Path(out_dir) / SNAPSHOT_DIR / f"step{step:07d}.pt")
+            if record is not None and log is not None:
+                elapsed = time.perf_counter() - t0
+                log({**record, "total_steps": total,
+                     "samples_per_second": (step - resumed_from) * cfg.batch_size / max(elapsed, 1e-9)})
+    finally:
+        if writer is not None:
+            writer.close()
     wall = time.perf_counter() - t0
     done = step - resumed_from
     return TrainResult(
         checkpoint_path=str(ckpt_path), policy_name=policy_name, profile=cfg.profile, seed=int(seed), steps=step,
         loss_history=history, samples_per_second=done * cfg.batch_size / wall if done and wall > 0 else 0.0,
         snapshots=snapshot_paths(out_dir),
+        tensorboard_dir=str(Path(out_dir) / TENSORBOARD_DIR) if cfg.tensorboard else None,
         wall_time_s=wall, parameter_counts=policy.parameter_counts(), resumed_from_step=resumed_from, device=str(dev))
 
 

@@ -185,3 +185,43 @@ def test_ema_warmup_and_loss_plot():
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="history"):
         plot_loss_curve([])
+
+
+def tensorboard_scalars(run_dir) -> dict[str, list[tuple[int, float]]]:
+    """{tag: [(step, value)]} of a run's TensorBoard event files, as TensorBoard itself reads them."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run_dir / "tensorboard"))
+    acc.Reload()
+    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+
+
+def test_tensorboard_curves_survive_a_kill_and_leave_the_weights_alone(tmp_path, training_set):
+    """Every record is a TensorBoard scalar at its step; a resumed run purges what the killed one logged
+    after its last checkpoint (one curve, each step once); the writer changes no weight."""
+    base = tiny_train_config(steps=6, checkpoint_every=2, observe_every=1)
+    cfg = dataclasses.replace(base, val_episodes=1, val_every=3, val_windows=4,  # eager DDIM: no trace per record
+                              policy=dataclasses.replace(base.policy, trace_inference=False))
+    with pytest.raises(Killed):
+        train("tacit", training_set, tmp_path / "run", config=cfg, seed=1, log=kill_at(3))
+    logged = tensorboard_scalars(tmp_path / "run")
+    assert [s for s, _ in logged["loss/total"]] == [1, 2, 3]  # step 3 was logged, its checkpoint never written
+    resumed = train("tacit", training_set, tmp_path / "run", config=cfg, seed=1)
+    assert resumed.resumed_from_step == 2 and resumed.tensorboard_dir == str(tmp_path / "run" / "tensorboard")
+    quiet = train("tacit", training_set, tmp_path / "quiet", config=dataclasses.replace(cfg, tensorboard=False), seed=1)
+    assert quiet.tensorboard_dir is None and not (tmp_path / "quiet" / "tensorboard").exists()
+    a, b = (torch.load(r.checkpoint_path, weights_only=False) for r in (resumed, quiet))
+    assert states_equal(a["model"], b["model"]) and states_equal(a["ema"], b["ema"])
+    assert a["loss_history"] == b["loss_history"]
+
+    history = a["loss_history"]
+    curves = tensorboard_scalars(tmp_path / "run")
+    assert set(curves) == {"loss/total", "loss/diffusion", "loss/attention", "lr", "perf/samples_per_second",
+                           "validation/diffusion", "validation/first_action_err", "validation/chunk_err",
+                           "train_split/first_action_err", "train_split/chunk_err"}
+    for tag, key in (("loss/total", "loss"), ("loss/attention", "attention"), ("lr", "lr")):
+        assert [s for s, _ in curves[tag]] == [1, 2, 3, 4, 5, 6], tag  # each step once, the killed step 3 purged
+        assert [v for _, v in curves[tag]] == pytest.approx([r[key] for r in history], rel=1e-6)
+    assert [s for s, _ in curves["validation/first_action_err"]] == [3, 6]
+    assert [v for _, v in curves["validation/diffusion"]] == pytest.approx(
+        [r["val_diffusion"] for r in history if "val_diffusion" in r], rel=1e-6)
