@@ -93,7 +93,7 @@ class ViewConfig:
     """What the recording holds and how it is drawn (sizes in metres)."""
 
     stride: int = 1  # 3-D entities every stride-th frame (time series and events: every frame)
-    rgb: bool = False  # the RGB frames on the image plane (JPEG; the largest part of the file by far)
+    rgb: bool = True  # the RGB frames on the image plane (JPEG; about 15 % of a simulated episode's file)
     cloud_radius: float = 0.003
     taxel_radius: float = 0.0008
     overlay_radius: float = 0.0045  # target and attention points (drawn over the cloud)
@@ -211,7 +211,8 @@ def write_episode_recording(ep: fmt.Episode, labels: EpisodeLabels, path: str | 
     entities: set[str] = set()
 
     with atomic_path(path) as tmp:
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{ep.task}-{ep.episode_id}", send_properties=False)
+        # a fresh recording id per file: two recordings of one episode opened together stay apart in the viewer
+        rec = rr.RecordingStream(APPLICATION_ID, send_properties=False)
         rr.set_log_time_enabled(False, recording=rec)  # only the episode's own timelines
         rec.save(tmp)
 
