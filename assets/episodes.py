@@ -20,6 +20,7 @@ import dataclasses
 from pathlib import Path
 
 import dagster as dg
+import pandas as pd
 
 from tacit_pipeline.common.integrity import store_digest
 from tacit_pipeline.episodes import format as fmt
@@ -145,7 +146,7 @@ def episode_labels_asset(task: str) -> dg.AssetsDefinition:
                           "store's fingerprint. A backfill of every partition runs as one run.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         names = list(context.partition_keys)
-        written, skipped = 0, []
+        written, skipped, rows = 0, [], []
         for i, name in enumerate(names):
             path = fmt.episode_path(source_dir(settings, task), name)
             gate = gate_episodes([path], task)
@@ -164,6 +165,8 @@ def episode_labels_asset(task: str) -> dg.AssetsDefinition:
             out = write_labels_store(settings.layout().episode_labels(task, name), [lb], observation=record,
                                      attrs={"source": str(path.resolve()), "source_digest": digest})
             written += 1
+            rows.append({"episode": name, "events": lb.n_events, "frames": lb.n_frames,
+                         "supervised_frames": int(lb.tacit_mask.sum()), "contact_frames": int(lb.contact_mask.sum())})
             md = {"events": lb.n_events, "frames": lb.n_frames, "supervised_frames": int(lb.tacit_mask.sum()),
                   "contact_frames": int(lb.contact_mask.sum()), "source_digest": digest,
                   "path": dg.MetadataValue.path(str(out))}
@@ -174,8 +177,12 @@ def episode_labels_asset(task: str) -> dg.AssetsDefinition:
                     plot_area_events(lb, observation_config(settings).events), f"ã_t and events, {name}")
             context.log.info(f"{task}: episode labels {i + 1}/{len(names)} {name}: {lb.n_events} events, "
                              f"{int(lb.tacit_mask.sum())}/{lb.n_frames} supervised frames")
+        # one result for every partition of the run: each partition's page shows the run's table (its own
+        # figures are also an observation of that partition)
         summary = {"partitions": len(names), "written": written, "skipped": len(skipped),
-                   "skipped_list": dg.MetadataValue.md("\n".join(f"- {s}" for s in skipped) or "none")}
+                   "skipped_list": dg.MetadataValue.md("\n".join(f"- {s}" for s in skipped) or "none"),
+                   "episodes_of_this_run": dg.MetadataValue.md(pd.DataFrame(rows).to_markdown(index=False)
+                                                               if rows else "none")}
         return dg.MaterializeResult(metadata={**summary, **(md if len(names) == 1 and written else {})})
 
     return _asset
