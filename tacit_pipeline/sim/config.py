@@ -3,9 +3,16 @@
 ``SimConfig`` nests the robot, camera, tactile, task and expert parameters. Values the
 paper fixes are the paper's (20 Hz control as on the robot, 30 s horizon, success held
 for 10 consecutive steps while quasi-static); the rest are our defaults.
+
+Control rate per task (issue 9 item 2): ball and peg run at the robot's 20 Hz
+(``timestep`` x ``substeps``); the paper's simulation tasks fruit and cube run at the
+paper's 30 Hz (§IV-C "IsaacLab runs at 30 Hz"), owned by ``SimConfig.task_rates``.
+``SimConfig.for_task`` gives the config a task's environment runs with, so every episode
+records the fps it was simulated at.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 from tacit_pipeline.common.protocol import PROTOCOL
@@ -18,9 +25,32 @@ CAMERA_EYE = (0.98, 0.05, 0.52)
 CAMERA_TARGET = (0.47, -0.12, 0.04)
 
 
+@dataclass(frozen=True)
+class TaskRate:
+    """Control rate of one task: ``control_hz`` control steps per second, each ``substeps``
+    physics steps long (physics timestep 1 / (control_hz * substeps))."""
+
+    control_hz: float
+    substeps: int
+
+    @property
+    def timestep(self) -> float:
+        return 1.0 / (self.control_hz * self.substeps)
+
+
+# fruit and cube: the paper's 30 Hz simulation rate (§IV-C); 17 substeps keep the physics step at
+# 1/510 s ~ 1.96 ms, next to the 2 ms of ball and peg, so contacts behave alike on every task
+PAPER_SIM_RATE = TaskRate(control_hz=30.0, substeps=17)
+
+
 @dataclass
 class TaskConfig:
-    """Scene geometry and the success criterion of the ball and peg tasks (Paper §IV-A, §IV-D)."""
+    """Scene geometry and the success criterion of every task (Paper §IV-A, §IV-B, §IV-D).
+
+    Fruit and cube (Paper §IV-B): each movable object has its own placement support, the
+    long side along world y (the axis the fingers close along), the two supports side by side
+    along x, far enough apart that the open hand grasping one object clears the other.
+    """
 
     table_half: tuple[float, float, float] = (0.5, 0.6, 0.02)  # table top at z = 0
     table_center_xy: tuple[float, float] = (0.55, 0.0)
@@ -44,6 +74,26 @@ class TaskConfig:
     fixture_hole_half: float = 0.026  # square hole half-width (6 mm clearance per side)
     fixture_wall: float = 0.025
     fixture_height: float = 0.05
+    # fruit placement (Paper §IV-B): an orange and a lime, each on a 10 x 4 cm support, into the basket above
+    orange_radius: float = 0.035
+    lime_radius: float = 0.03
+    fruit_mass: float = 0.08
+    fruit_friction: tuple[float, float, float] = (1.2, 0.01, 0.0005)
+    fruit_support_centers: tuple[tuple[float, float], ...] = ((0.45, 0.06), (0.61, 0.06))  # orange, lime
+    fruit_support_half: tuple[float, float] = (0.02, 0.05)  # 4 cm along x, 10 cm along y (the paper's 10 x 4 cm)
+    fruit_lift_height: float = 0.05  # stage "fruit lifted": centre this far above its start (ours; paper: unstated)
+    # cube stacking (Paper §IV-B): two cubes, each on an 8 x 6 cm support, stacked in turn on a fixed base block
+    cube_half: float = 0.025  # 50 mm cubes
+    cube_mass: float = 0.06
+    cube_friction: tuple[float, float, float] = (1.2, 0.01, 0.0005)
+    cube_support_centers: tuple[tuple[float, float], ...] = ((0.45, 0.07), (0.62, 0.07))  # cube 1, cube 2
+    cube_support_half: tuple[float, float] = (0.03, 0.04)  # 6 cm along x, 8 cm along y (the paper's 8 x 6 cm)
+    cube_base_center_xy: tuple[float, float] = (0.42, -0.25)  # the fixed base the tower stands on
+    cube_base_half: float = 0.025  # a fixed block of a cube's size
+    stack_xy_tolerance: float = 0.015  # relative pose "stacked": centres this close in xy ...
+    stack_z_tolerance: float = 0.008  # ... and the upper centre one cube edge above the lower one, within this
+    stack_tilt_tolerance: float = 0.2  # ... with the upper cube's z axis within this angle (rad) of vertical
+    cube_lift_height: float = 0.08  # stage "lift": cube raised by over 8 cm (Paper §IV-D)
     quasi_static_speed: float = 0.03  # object speed (m/s) below which a step counts as quasi-static
     success_hold_steps: int = 10  # consecutive control steps the criterion must hold
 
@@ -89,6 +139,28 @@ class ExpertConfig:
     thumb_scale: float = 1.0  # thumb flexion target relative to the fingers
     release_spread: float = 0.25  # abduction (rad) spreading index and ring apart when releasing
     release_mcp: float = -0.55  # MCP target when releasing (opens wider than the approach pose)
+    # pair tasks (fruit, cube; Paper §IV-B): two pick-and-place cycles in one 30 s demonstration. The moving
+    # phases (approach ... retreat) run at this fraction of the nominal durations above; close, settle and hold
+    # keep theirs (the settled grasp the onset centroids come from)
+    pair_time_scale: float = 0.65
+    fruit_release_offsets: tuple[tuple[float, float], ...] = ((-0.045, 0.0), (0.045, 0.0))  # basket spots (m)
+    fruit_grasp_heights: tuple[float, float] = (0.09, 0.09)  # palm above the orange / lime centre at the grasp
+    fruit_grasp_offsets: tuple[float, float] = (0.006, 0.006)  # palm shift toward the thumb (m), orange / lime
+    # the smaller lime: pre-curled and closed further than the ball, so the slow close ramp again ends just past
+    # contact (settled onset frames)
+    lime_preshape: tuple[float, float, float, float] = (0.0, -0.2, 0.27, 0.25)
+    lime_close: tuple[float, float, float, float] = (0.0, -0.02, 0.45, 0.4)
+    lime_middle_close: tuple[float, float, float, float] = (0.0, -0.12, 0.38, 0.33)
+    # palm above the cube centre at the grasp: the pads close on the upper half, so the fingertips stay clear of
+    # the block below when they open over the tower
+    cube_grasp_height: float = 0.10
+    cube_grasp_offset: float = 0.006  # palm shift toward the thumb (m) at the cube grasp
+    cube_close: tuple[float, float, float, float] = (0.0, 0.05, 0.5, 0.45)
+    cube_middle_close: tuple[float, float, float, float] = (0.0, -0.05, 0.42, 0.38)
+    cube_over_height: float = 0.03  # cube bottom above the tower top before lowering
+    # cube bottom relative to the tower top when the hand opens: pressed 2 mm down, so the support's friction holds
+    # the cube while the fingers part (released above it, the faster thumb lets go first and the fingers shove it)
+    cube_place_height: float = -0.002
     ik_iterations: int = 3
     ik_damping: float = 1e-3
     ik_posture_cost: float = 1e-2
@@ -114,6 +186,8 @@ class SimConfig:
     cone: str = "elliptic"
     impratio: float = 10.0
     noise: bool = True  # camera depth noise and tactile dropout
+    # per-task control rate; a task listed here runs at its own rate (replacing timestep / substeps above)
+    task_rates: dict[str, TaskRate] = field(default_factory=lambda: {"fruit": PAPER_SIM_RATE, "cube": PAPER_SIM_RATE})
     robot: RobotConfig = field(default_factory=RobotConfig)
     camera: CameraConfig = field(default_factory=lambda: CameraConfig(eye=CAMERA_EYE, target=CAMERA_TARGET))
     tactile: TactileConfig = field(default_factory=TactileConfig)
@@ -122,4 +196,13 @@ class SimConfig:
 
     @property
     def fps(self) -> float:
-        return 1.0 / (self.timestep * self.substeps)
+        # rounded so a rate such as 30 Hz reads 30.0, not 1/(dt * substeps)'s last-bit residue
+        return round(1.0 / (self.timestep * self.substeps), 9)
+
+    def for_task(self, task: str) -> SimConfig:
+        """The config ``task`` runs with: its ``task_rates`` entry's timestep and substeps, if
+        it has one; otherwise this config itself (ball and peg: 20 Hz)."""
+        rate = self.task_rates.get(task)
+        if rate is None:
+            return self
+        return dataclasses.replace(self, timestep=rate.timestep, substeps=rate.substeps)

@@ -6,7 +6,8 @@ per-frame array paths, so recorded demonstrations and live policy inputs are the
 arrays: the scripted expert drives this same ``step``.
 
 Action = 23 joint position targets (7 arm + 16 hand, order in ``robot.JOINT_NAMES``),
-held for ``config.substeps`` physics steps (20 Hz control by default).
+held for ``config.substeps`` physics steps (20 Hz control for ball and peg, the task's
+``SimConfig.task_rates`` entry for fruit and cube: 30 Hz).
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ from tacit_pipeline.sim.tasks import (
     endpoint_ok,
     jittered_xy,
     quasi_static,
+    rest_heights,
     success_streak,
 )
 
@@ -53,12 +55,12 @@ def start_pose(config: SimConfig, rng: np.random.Generator, lo: np.ndarray, hi: 
 
 
 class SimEnv:
-    """One simulated task (``"ball"`` or ``"peg"``) in closed loop."""
+    """One simulated task (``tasks.TASKS``) in closed loop, at the task's control rate."""
 
     def __init__(self, task: str, config: SimConfig | None = None):
         check_task(task)
         self.task = task
-        self.config = config or SimConfig()
+        self.config = (config or SimConfig()).for_task(task)
         c = self.config
         if c.timestep <= 0 or c.substeps < 1:
             raise ValueError(f"sim {task}: field timestep/substeps: expected > 0 and >= 1, got {c.timestep}, "
@@ -134,18 +136,18 @@ class SimEnv:
     def reset(self, placement, seed: int) -> dict:
         """Robot at home with the hand open, object in placement region ``placement`` (index
         0..4 or an explicit (2,) xy such as a ``tasks.HELDOUT`` row, recorded as placement -1)
-        with seeded jitter; returns the first frame."""
+        with seeded jitter; a pair task's objects at joint configuration 0..24 (or an explicit
+        (2, 2)); returns the first frame."""
         c = self.config
         rng = np.random.default_rng([int(seed), 0])
         mujoco.mj_resetData(self.model, self.data)
         q = start_pose(c, np.random.default_rng([int(seed), 4]), self._ctrl_lo, self._ctrl_hi)
         self.data.qpos[self._qpos] = q
         self.data.ctrl[:] = q
-        xy = jittered_xy(self.task, placement, rng, c.task)
-        a = self._obj_qpos[0]
-        z = c.task.ball_radius if self.task == "ball" else c.task.peg_half[2]
-        self.data.qpos[a:a + 3] = [xy[0], xy[1], z + RESET_CLEARANCE]
-        self.data.qpos[a + 3:a + 7] = [1.0, 0.0, 0.0, 0.0]
+        xy = np.atleast_2d(jittered_xy(self.task, placement, rng, c.task))
+        for a, (x, y), z in zip(self._obj_qpos, xy, rest_heights(self.task, c.task)):
+            self.data.qpos[a:a + 3] = [x, y, z + RESET_CLEARANCE]
+            self.data.qpos[a + 3:a + 7] = [1.0, 0.0, 0.0, 0.0]
         mujoco.mj_forward(self.model, self.data)
         for _ in range(int(round(c.settle_time / c.timestep))):
             mujoco.mj_step(self.model, self.data)
@@ -171,7 +173,7 @@ class SimEnv:
         return self.frame()
 
     def _update_success(self) -> None:
-        ok = endpoint_ok(self.task, self.object_poses()[0], self.config.task)
+        ok = endpoint_ok(self.task, self.object_poses(), self.config.task)
         still = quasi_static(self.object_speed(), self.config.task)
         self._streak = success_streak(self._streak, ok, still)
         if self._streak >= self.config.task.success_hold_steps:

@@ -245,6 +245,14 @@ class ScriptedExpert:
         return np.concatenate([arm, self._hand_cmd])
 
 
+def make_expert(task: str, env: SimEnv, rng: np.random.Generator, config: SimConfig) -> ScriptedExpert:
+    """The task's scripted expert: one pick (ball, peg) or two (fruit, cube: ``pick_place.PairExpert``)."""
+    from tacit_pipeline.sim.pick_place import PairExpert  # it builds on this module's expert
+    from tacit_pipeline.sim.tasks import PAIR_TASKS
+
+    return PairExpert(task, env, rng, config) if task in PAIR_TASKS else ScriptedExpert(task, env, rng, config)
+
+
 def _stack(frames: list[dict], key: str) -> np.ndarray:
     return np.stack([f[key] for f in frames])
 
@@ -255,10 +263,10 @@ def generate_demo(task: str, placement, seed: int, config: SimConfig | None = No
     Frame t is the observation before action t. Stops when the script ends (or at the
     30 s cap); ``attrs["success"]`` is the env's latched success criterion.
     """
-    config = config or SimConfig()
+    config = (config or SimConfig()).for_task(task)  # the task's control rate: the episode records its fps
     env = SimEnv(task, config)
     frame = env.reset(placement, seed)
-    expert = ScriptedExpert(task, env, np.random.default_rng([int(seed), 3]), config)
+    expert = make_expert(task, env, np.random.default_rng([int(seed), 3]), config)
     frames, actions = [], []
     max_steps = int(round(config.max_time * config.fps))
     while len(frames) < max_steps and not expert.done:

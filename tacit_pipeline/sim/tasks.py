@@ -1,4 +1,4 @@
-"""Simulated ball-placement and peg-insertion scenes, placements and success (Paper §IV-A, §IV-D).
+"""Simulated task scenes, placements and success (Paper §IV-A, §IV-B, §IV-D).
 
 Ball: grasp a ball (35 mm radius) from the table and release it into a basket.
 Peg: grasp a square peg and insert it into a fixture with a square hole.
@@ -6,10 +6,18 @@ Each task has five placement regions of the movable object (four corners and the
 a 12 x 16 cm area, as the paper's peg support), seeded jitter inside a region, and
 held-out placements inside the five centres' convex hull (50 mm from the nearest one).
 
+Fruit and cube (Paper §IV-B, the paper's simulation tasks) move two objects each: five
+positions per object, 25 joint configurations (placement index i: object 1 at position
+i // 5, object 2 at i % 5), and 16 held-out joint cases (4 x 4) inside each object's hull.
+Fruit: an orange and a lime into the basket. Cube: cube 1 onto a fixed base block, then
+cube 2 onto cube 1 (the stage metrics of Table V are sequential: the second-cube stage
+requires the first stack, so both cubes are moved and the tower has a fixed foundation).
+
 Success (Paper §IV-D, simulation): the endpoint geometry holds for ``success_hold_steps``
-consecutive control steps while the object is quasi-static (speed below a threshold):
+consecutive control steps while the objects are quasi-static (speed below a threshold):
 ball centre inside the basket volume; peg bottom below the fixture top with its centre
-inside the hole.
+inside the hole; both fruits inside the basket (containment); the tower base / cube 1 /
+cube 2 in relative pose (stacked).
 
 Geom groups: 0 static scene, 1 robot, 2 movable objects, 3 invisible helpers.
 """
@@ -21,16 +29,85 @@ import numpy as np
 from tacit_pipeline.sim.config import SimConfig, TaskConfig
 from tacit_pipeline.sim.robot import actuators_xml, arm_xml
 
-TASKS = ("ball", "peg")
+SINGLE_TASKS = ("ball", "peg")
+PAIR_TASKS = ("fruit", "cube")  # two movable objects, two grasps per demonstration
+TASKS = SINGLE_TASKS + PAIR_TASKS
 _CENTRE = np.array([0.52, 0.04])
 _HALF = np.array([0.06, 0.08])  # 12 x 16 cm support
 _CORNERS = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]], float)
+OBJECT_NAMES = {"ball": ["ball"], "peg": ["peg"], "fruit": ["orange", "lime"], "cube": ["cube1", "cube2"]}
+
+
+def corner_centre_positions(centre, half) -> np.ndarray:
+    """Five positions (5, 2): the four corners and the centre of a 2*half support (a die's five),
+    in the order of the ball / peg regions (two corners, centre, two corners)."""
+    c, h = np.asarray(centre, float), np.asarray(half, float)
+    return np.vstack([c[None] + _CORNERS[:2] * h, c[None], c[None] + _CORNERS[2:] * h])
+
+
+def fruit_positions(centre, half) -> np.ndarray:
+    """Fruit (Paper §IV-B): five positions per fruit over its 10 x 4 cm support, the corners
+    and the centre (``half`` = (2 cm, 5 cm))."""
+    return corner_centre_positions(centre, half)
+
+
+def fruit_heldout(centre, half) -> np.ndarray:
+    """Fruit held-out positions (Paper §IV-D): four points (4, 2) on the long edges of the
+    support, (+-half_x, +-half_x) from the centre: sqrt(2) * 20 mm = 28.3 mm from the centre
+    position and 30 mm from the nearest corner, so 28.3 mm from the nearest demonstrated one.
+    That is near the largest nearest-demonstration separation in this hull (29.0 mm), as the
+    paper says of its held-out distances."""
+    c, h = np.asarray(centre, float), np.asarray(half, float)
+    return c[None] + _CORNERS * h[0]
+
+
+def cube_positions(centre, half) -> np.ndarray:
+    """Cube (Paper §IV-B): five positions per cube over its 8 x 6 cm support in a zigzag,
+    three on the near long edge (both ends and the middle) and two on the far one (at a
+    quarter from either end): consecutive positions differ by (6 cm, 2 cm)."""
+    c, (hx, hy) = np.asarray(centre, float), np.asarray(half, float)
+    offsets = np.array([[-hx, -hy], [hx, -hy / 2], [-hx, 0.0], [hx, hy / 2], [-hx, hy]])
+    return c[None] + offsets
+
+
+def cube_heldout(centre, half) -> np.ndarray:
+    """Cube held-out positions (Paper §IV-D): the midpoints (4, 2) of the four zigzag edges,
+    on the support's centre line, each half of (6 cm, 2 cm) = sqrt(10) cm = 31.6 mm from both
+    its end positions and farther from the others. (Corners + centre of 8 x 6 cm cannot give
+    31.6 mm: its largest nearest-demonstration separation is 31.25 mm.)"""
+    p = cube_positions(centre, half)
+    return 0.5 * (p[:-1] + p[1:])
+
+
+def joint_placements(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """All joint configurations (N1 * N2, 2, 2) of two objects: row i = (first[i // N2], second[i % N2])."""
+    a, b = np.asarray(first, float), np.asarray(second, float)
+    return np.stack([np.repeat(a, len(b), axis=0), np.tile(b, (len(a), 1))], axis=1)
+
+
+def _pair_sets(cfg: TaskConfig) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per pair task: (per-object positions (2, 5, 2), per-object held-out (2, 4, 2))."""
+    fruit = [(fruit_positions(c, cfg.fruit_support_half), fruit_heldout(c, cfg.fruit_support_half))
+             for c in cfg.fruit_support_centers]
+    cube = [(cube_positions(c, cfg.cube_support_half), cube_heldout(c, cfg.cube_support_half))
+            for c in cfg.cube_support_centers]
+    return {t: (np.stack([p for p, _ in v]), np.stack([h for _, h in v])) for t, v in (("fruit", fruit),
+                                                                                        ("cube", cube))}
+
+
+_PAIRS = _pair_sets(TaskConfig())
+# per-object demonstrated positions (K, 5, 2) and held-out positions (K, 4, 2) of the pair tasks
+OBJECT_POSITIONS: dict[str, np.ndarray] = {t: v[0] for t, v in _PAIRS.items()}
+OBJECT_HELDOUT: dict[str, np.ndarray] = {t: v[1] for t, v in _PAIRS.items()}
+# ball / peg: (5, 2) xy region centres and (4, 2) held-out xy; fruit / cube: (25, 2, 2) and (16, 2, 2) joint cases
 PLACEMENTS: dict[str, np.ndarray] = {
-    t: np.vstack([_CENTRE[None] + _CORNERS[:2] * _HALF, _CENTRE[None], _CENTRE[None] + _CORNERS[2:] * _HALF])
-    for t in TASKS
-}  # (5, 2) xy region centres
-HELDOUT: dict[str, np.ndarray] = {t: _CENTRE[None] + 0.5 * _CORNERS * _HALF for t in TASKS}  # (4, 2)
-OBJECT_NAMES = {"ball": ["ball"], "peg": ["peg"]}
+    **{t: corner_centre_positions(_CENTRE, _HALF) for t in SINGLE_TASKS},
+    **{t: joint_placements(*OBJECT_POSITIONS[t]) for t in PAIR_TASKS},
+}
+HELDOUT: dict[str, np.ndarray] = {
+    **{t: _CENTRE[None] + 0.5 * _CORNERS * _HALF for t in SINGLE_TASKS},
+    **{t: joint_placements(*OBJECT_HELDOUT[t]) for t in PAIR_TASKS},
+}
 STATIC = 'group="0" contype="1" conaffinity="3"'
 MOVABLE = 'group="2" contype="1" conaffinity="3"'
 
@@ -44,8 +121,14 @@ def check_task(task: str) -> None:
         raise ValueError(f"sim: field task: expected one of {TASKS}, got {task!r}")
 
 
+def n_objects(task: str) -> int:
+    check_task(task)
+    return len(OBJECT_NAMES[task])
+
+
 def placement_xy(task: str, placement: int | np.ndarray) -> np.ndarray:
-    """Region centre (2,) of placement index 0..4, or an explicit xy (e.g. a HELDOUT row)."""
+    """Region centre (2,) of placement index 0..4, or an explicit xy (e.g. a HELDOUT row);
+    for a pair task the joint configuration (2, 2) of index 0..24, or an explicit (2, 2)."""
     check_task(task)
     if np.ndim(placement) == 0:
         p = int(placement)
@@ -53,14 +136,25 @@ def placement_xy(task: str, placement: int | np.ndarray) -> np.ndarray:
             raise ValueError(f"sim {task}: field placement: expected 0..{len(PLACEMENTS[task]) - 1}, got {p}")
         return PLACEMENTS[task][p].copy()
     xy = np.asarray(placement, float)
-    if xy.shape != (2,):
-        raise ValueError(f"sim {task}: field placement: expected an index or an (2,) xy, got shape {xy.shape}")
+    shape = PLACEMENTS[task].shape[1:]
+    if xy.shape != shape:
+        raise ValueError(f"sim {task}: field placement: expected an index or an {shape} xy, got shape {xy.shape}")
     return xy.copy()
 
 
 def jittered_xy(task: str, placement, rng: np.random.Generator, cfg: TaskConfig) -> np.ndarray:
-    """Object xy: the region centre plus uniform jitter of half-width ``cfg.jitter``."""
-    return placement_xy(task, placement) + rng.uniform(-cfg.jitter, cfg.jitter, size=2)
+    """Object xy: the region centre plus uniform jitter of half-width ``cfg.jitter`` (each object its own)."""
+    centre = placement_xy(task, placement)
+    return centre + rng.uniform(-cfg.jitter, cfg.jitter, size=centre.shape)
+
+
+def rest_heights(task: str, cfg: TaskConfig) -> np.ndarray:
+    """Centre height (K,) of each movable object resting on the table."""
+    check_task(task)
+    return np.asarray({
+        "ball": [cfg.ball_radius], "peg": [cfg.peg_half[2]], "fruit": [cfg.orange_radius, cfg.lime_radius],
+        "cube": [cfg.cube_half, cfg.cube_half],
+    }[task], float)
 
 
 def _box(name: str, pos, half, rgba: str, attrs: str = STATIC) -> str:
@@ -93,31 +187,61 @@ def fixture_xml(cfg: TaskConfig) -> str:
     ])
 
 
+def cube_base_xml(cfg: TaskConfig) -> str:
+    """The fixed base block the cube tower stands on."""
+    cx, cy = cfg.cube_base_center_xy
+    h = cfg.cube_base_half
+    return _box("cube_base", (cx, cy, h), (h, h, h), "0.45 0.45 0.5 1")
+
+
+def _sphere_body(name: str, radius: float, mass: float, friction, rgba: str) -> str:
+    return (f'<body name="{name}" pos="0.5 0 {radius:.6g}"><freejoint name="{name}_free"/>'
+            f'<geom name="{name}_geom" type="sphere" size="{radius:.6g}" mass="{mass:.6g}" condim="6" '
+            f'friction="{_f(friction)}" rgba="{rgba}" {MOVABLE}/></body>')
+
+
+def _cube_body(name: str, half: float, mass: float, friction, rgba: str) -> str:
+    return (f'<body name="{name}" pos="0.5 0 {half:.6g}"><freejoint name="{name}_free"/>'
+            f'<geom name="{name}_geom" type="box" size="{half:.6g} {half:.6g} {half:.6g}" mass="{mass:.6g}" '
+            f'condim="4" friction="{_f(friction)}" rgba="{rgba}" {MOVABLE}/></body>')
+
+
 def object_xml(task: str, cfg: TaskConfig) -> str:
-    """The movable object at the origin of its free joint (the env places it at reset)."""
+    """The movable objects at the origin of their free joints (the env places them at reset)."""
     if task == "ball":
         r = cfg.ball_radius
         return (f'<body name="ball" pos="0.5 0 {r:.6g}"><freejoint name="ball_free"/>'
                 f'<geom name="ball_geom" type="sphere" size="{r:.6g}" mass="{cfg.ball_mass:.6g}" condim="6" '
                 f'friction="{_f(cfg.ball_friction)}" rgba="0.95 0.45 0.1 1" {MOVABLE}/></body>')
+    if task == "fruit":
+        return (_sphere_body("orange", cfg.orange_radius, cfg.fruit_mass, cfg.fruit_friction, "0.95 0.5 0.05 1")
+                + _sphere_body("lime", cfg.lime_radius, cfg.fruit_mass, cfg.fruit_friction, "0.45 0.8 0.15 1"))
+    if task == "cube":
+        return (_cube_body("cube1", cfg.cube_half, cfg.cube_mass, cfg.cube_friction, "0.85 0.2 0.2 1")
+                + _cube_body("cube2", cfg.cube_half, cfg.cube_mass, cfg.cube_friction, "0.2 0.35 0.85 1"))
     hx, hy, hz = cfg.peg_half
     return (f'<body name="peg" pos="0.5 0 {hz:.6g}"><freejoint name="peg_free"/>'
             f'<geom name="peg_geom" type="box" size="{hx:.6g} {hy:.6g} {hz:.6g}" mass="{cfg.peg_mass:.6g}" condim="4" '
             f'friction="{_f(cfg.peg_friction)}" rgba="0.85 0.8 0.2 1" {MOVABLE}/></body>')
 
 
+def receptacle_xml(task: str, cfg: TaskConfig) -> str:
+    """The static goal of the task: basket (ball, fruit), fixture (peg), base block (cube)."""
+    return {"ball": basket_xml, "fruit": basket_xml, "peg": fixture_xml, "cube": cube_base_xml}[task](cfg)
+
+
 def scene_xml(task: str, config: SimConfig) -> str:
-    """Full MJCF of one task: floor, table, receptacle, movable object, robot and actuators."""
+    """Full MJCF of one task: floor, table, receptacle, movable objects, robot and actuators."""
     check_task(task)
     tc = config.task
     tx, ty = tc.table_center_xy
     table = _box("table", (tx, ty, -tc.table_half[2]), tc.table_half, "0.75 0.72 0.68 1")
-    receptacle = basket_xml(tc) if task == "ball" else fixture_xml(tc)
+    receptacle = receptacle_xml(task, tc)
     floor = (f'<geom name="floor" type="plane" size="3 3 0.1" pos="0 0 {tc.floor_z:.6g}" '
              f'rgba="0.35 0.35 0.38 1" {STATIC}/>')
     return (
         f'<mujoco model="tacit_{task}"><compiler angle="radian" autolimits="true"/>'
-        f'<option timestep="{config.timestep:.6g}" integrator="{config.integrator}" cone="{config.cone}" '
+        f'<option timestep="{config.timestep:.17g}" integrator="{config.integrator}" cone="{config.cone}" '
         f'impratio="{config.impratio:.6g}"/>'
         f'<worldbody>{floor}{table}{receptacle}{object_xml(task, tc)}{arm_xml(config.robot)}</worldbody>'
         f'{actuators_xml(config.robot)}</mujoco>'
@@ -129,9 +253,10 @@ def build_model(task: str, config: SimConfig) -> mujoco.MjModel:
 
 
 def target_xy(task: str, cfg: TaskConfig) -> np.ndarray:
-    """Centre (2,) of the receptacle: basket (ball) or fixture hole (peg)."""
+    """Centre (2,) of the receptacle: basket (ball, fruit), fixture hole (peg) or base block (cube)."""
     check_task(task)
-    return np.asarray(cfg.basket_center_xy if task == "ball" else cfg.fixture_center_xy, float)
+    return np.asarray({"ball": cfg.basket_center_xy, "fruit": cfg.basket_center_xy, "peg": cfg.fixture_center_xy,
+                       "cube": cfg.cube_base_center_xy}[task], float)
 
 
 def _quat_to_mat(quat: np.ndarray) -> np.ndarray:
@@ -147,11 +272,56 @@ def peg_bottom_z(pose7: np.ndarray, cfg: TaskConfig) -> float:
     return float(np.min(pose7[2] + corners @ R[2]))
 
 
-def endpoint_ok(task: str, pose7: np.ndarray, cfg: TaskConfig) -> bool:
-    """Task endpoint geometry (Paper §IV-D): ball inside the basket volume; peg inserted
-    (bottom below the fixture top, centre inside the hole)."""
-    check_task(task)
+def in_basket(pose7: np.ndarray, cfg: TaskConfig) -> bool:
+    """Containment (Paper §IV-D): the object centre inside the basket volume."""
     p = np.asarray(pose7, float)
+    inner = np.asarray(cfg.basket_inner_half)
+    inside = np.all(np.abs(p[:2] - np.asarray(cfg.basket_center_xy)) < inner)
+    return bool(inside and 0.0 < p[2] < cfg.basket_wall_height)
+
+
+def fruit_contained(poses: np.ndarray, cfg: TaskConfig) -> bool:
+    """Fruit endpoint (Paper §IV-D "containment for fruit"): both fruits inside the basket."""
+    return all(in_basket(p, cfg) for p in np.asarray(poses, float))
+
+
+def cube_base_pose(cfg: TaskConfig) -> np.ndarray:
+    """(7,) pose of the fixed base block (upright, at its centre)."""
+    cx, cy = cfg.cube_base_center_xy
+    return np.array([cx, cy, cfg.cube_base_half, 1.0, 0.0, 0.0, 0.0])
+
+
+def stacked(lower7: np.ndarray, upper7: np.ndarray, cfg: TaskConfig, lower_half: float | None = None) -> bool:
+    """Relative pose "stacked" (Paper §IV-D "relative pose for cube"): the upper cube's centre
+    within ``stack_xy_tolerance`` of the lower block's in xy, one half-height of each above it
+    (within ``stack_z_tolerance``), and the upper cube upright (z axis within
+    ``stack_tilt_tolerance`` of vertical). ``lower_half``: the lower block's half-height
+    (default a cube's; the base block's for the first stack)."""
+    lo, up = np.asarray(lower7, float), np.asarray(upper7, float)
+    lower_half = cfg.cube_half if lower_half is None else lower_half
+    rise = up[2] - lo[2] - (lower_half + cfg.cube_half)
+    tilt = float(np.arccos(np.clip(_quat_to_mat(up[3:])[2, 2], -1.0, 1.0)))
+    return bool(np.linalg.norm(up[:2] - lo[:2]) < cfg.stack_xy_tolerance and abs(rise) < cfg.stack_z_tolerance
+                and tilt < cfg.stack_tilt_tolerance)
+
+
+def cube_tower(poses: np.ndarray, cfg: TaskConfig) -> bool:
+    """Cube endpoint: cube 1 stacked on the base block and cube 2 stacked on cube 1."""
+    c1, c2 = np.asarray(poses, float)
+    return stacked(cube_base_pose(cfg), c1, cfg, cfg.cube_base_half) and stacked(c1, c2, cfg)
+
+
+def endpoint_ok(task: str, poses: np.ndarray, cfg: TaskConfig) -> bool:
+    """Task endpoint geometry (Paper §IV-D): ball inside the basket volume; peg inserted
+    (bottom below the fixture top, centre inside the hole); both fruits in the basket; the
+    cube tower stacked. ``poses``: (7,) or (K, 7) truth poses of the task's objects."""
+    check_task(task)
+    if task == "fruit":
+        return fruit_contained(poses, cfg)
+    if task == "cube":
+        return cube_tower(poses, cfg)
+    p = np.asarray(poses, float)
+    p = p[0] if p.ndim == 2 else p
     c = target_xy(task, cfg)
     if task == "ball":
         inner = np.asarray(cfg.basket_inner_half)
@@ -161,7 +331,8 @@ def endpoint_ok(task: str, pose7: np.ndarray, cfg: TaskConfig) -> bool:
 
 
 def quasi_static(speed: float, cfg: TaskConfig) -> bool:
-    """Object speed below the quasi-static threshold (Paper §IV-D)."""
+    """Object speed below the quasi-static threshold (Paper §IV-D); the env passes the largest
+    speed among the task's objects, so every object must be still."""
     return bool(speed < cfg.quasi_static_speed)
 
 
@@ -170,16 +341,83 @@ def success_streak(previous: int, ok: bool, still: bool) -> int:
     return previous + 1 if (ok and still) else 0
 
 
-def surface_distance(task: str, pose7: np.ndarray, points: np.ndarray, cfg: TaskConfig) -> np.ndarray:
-    """Unsigned distance (N,) from world points (N,3) to the movable object's surface
-    (sphere for the ball, box for the peg), from the object's (7,) truth pose."""
+def success_over(task: str, objects: np.ndarray, speeds: np.ndarray, cfg: TaskConfig) -> bool:
+    """The simulation success rule over a recorded trajectory (Paper §IV-D): endpoint geometry
+    held ``success_hold_steps`` consecutive steps while quasi-static. ``objects`` (T, K, 7),
+    ``speeds`` (T,) the largest object speed per step."""
+    streak = 0
+    for poses, speed in zip(np.asarray(objects, float), np.asarray(speeds, float)):
+        streak = success_streak(streak, endpoint_ok(task, poses, cfg), quasi_static(speed, cfg))
+        if streak >= cfg.success_hold_steps:
+            return True
+    return False
+
+
+def fruit_stages(objects: np.ndarray, cfg: TaskConfig) -> dict[str, bool]:
+    """Fruit stage metrics of Table V (Paper §IV-D): each fruit lifted (its centre risen
+    ``fruit_lift_height`` above its first-frame height, or contained in the basket) at any
+    frame, counted independently so either order counts. ``objects`` (T, 2, 7)."""
+    o = np.asarray(objects, float)
+    out = {}
+    for k, name in enumerate(OBJECT_NAMES["fruit"]):
+        risen = o[:, k, 2] - o[0, k, 2] > cfg.fruit_lift_height
+        inside = np.array([in_basket(p, cfg) for p in o[:, k]])
+        out[f"{name}_lifted"] = bool(np.any(risen | inside))
+    return out
+
+
+def cube_stages(objects: np.ndarray, cfg: TaskConfig) -> dict[str, bool]:
+    """Cube stage metrics of Table V (Paper §IV-D), sequential: "lift 1 or stack" (cube 1
+    raised by over ``cube_lift_height`` or stacked on the base), "stack 1" (cube 1 stacked on
+    the base), "lift 2 or stack" (cube 2 raised by over ``cube_lift_height`` or stacked on
+    cube 1, at or after a frame where cube 1 is stacked: the second-cube stage requires the
+    first stack). ``objects`` (T, 2, 7). A successful rollout passes all three."""
+    o = np.asarray(objects, float)
+    base = cube_base_pose(cfg)
+    stack1 = np.array([stacked(base, p, cfg, cfg.cube_base_half) for p in o[:, 0]])
+    lift1 = o[:, 0, 2] - o[0, 0, 2] > cfg.cube_lift_height
+    lift2 = (o[:, 1, 2] - o[0, 1, 2] > cfg.cube_lift_height) | np.array([stacked(a, b, cfg) for a, b in o[:, :2]])
+    after_stack1 = np.maximum.accumulate(stack1)
+    return {"cube1_lift_or_stack": bool(np.any(lift1 | stack1)), "cube1_stack": bool(np.any(stack1)),
+            "cube2_lift_or_stack": bool(np.any(lift2 & after_stack1))}
+
+
+def stage_metrics(task: str, objects: np.ndarray, cfg: TaskConfig) -> dict[str, bool]:
+    """Table V's fixed stage metrics of a pair task over a trajectory (T, K, 7)."""
+    check_task(task)
+    if task not in PAIR_TASKS:
+        raise ValueError(f"sim {task}: field task: stage metrics exist for {PAIR_TASKS}")
+    return fruit_stages(objects, cfg) if task == "fruit" else cube_stages(objects, cfg)
+
+
+def _sphere_distance(pose7, p, radius) -> np.ndarray:
+    return np.abs(np.linalg.norm(p - pose7[:3], axis=1) - radius)
+
+
+def _box_distance(pose7, p, half) -> np.ndarray:
+    local = (p - pose7[:3]) @ _quat_to_mat(pose7[3:])
+    q = np.abs(local) - np.asarray(half)
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+    inside = np.minimum(np.max(q, axis=1), 0.0)
+    return np.abs(outside + inside)
+
+
+def surface_distance(task: str, pose7: np.ndarray, points: np.ndarray, cfg: TaskConfig, obj: int = 0) -> np.ndarray:
+    """Unsigned distance (N,) from world points (N,3) to the surface of movable object ``obj``
+    (sphere for the ball and the fruits, box for the peg and the cubes), from its (7,) truth pose."""
     check_task(task)
     p = np.atleast_2d(np.asarray(points, float))
     pose7 = np.asarray(pose7, float)
     if task == "ball":
-        return np.abs(np.linalg.norm(p - pose7[:3], axis=1) - cfg.ball_radius)
-    local = (p - pose7[:3]) @ _quat_to_mat(pose7[3:])
-    q = np.abs(local) - np.asarray(cfg.peg_half)
-    outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
-    inside = np.minimum(np.max(q, axis=1), 0.0)
-    return np.abs(outside + inside)
+        return _sphere_distance(pose7, p, cfg.ball_radius)
+    if task == "fruit":
+        return _sphere_distance(pose7, p, (cfg.orange_radius, cfg.lime_radius)[obj])
+    if task == "cube":
+        return _box_distance(pose7, p, (cfg.cube_half,) * 3)
+    return _box_distance(pose7, p, cfg.peg_half)
+
+
+def nearest_surface_distance(task: str, poses: np.ndarray, points: np.ndarray, cfg: TaskConfig) -> np.ndarray:
+    """Distance (N,) from world points to the nearest movable object's surface; ``poses`` (K, 7)."""
+    poses = np.atleast_2d(np.asarray(poses, float))
+    return np.min([surface_distance(task, pose, points, cfg, k) for k, pose in enumerate(poses)], axis=0)
