@@ -10,6 +10,7 @@ onset-centroid rule); ``EventConfig`` holds the event-detection rules of Eq. 1.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +43,30 @@ class EventConfig:
     @property
     def off_threshold(self) -> float:
         return self.theta_on / 2 if self.theta_off is None else self.theta_off
+
+
+# Per-task θ_on defaults (issue 9 item 2; Paper §III-A: "θ_on 5 cells on the robot and 20 in simulation to
+# reflect their different contact-patch scales"). Tasks not listed use EventConfig.theta_on (robot-like 5),
+# as ball and peg do. Why fruit and cube take the paper's simulation value 20:
+#   * θ_on counts cells, so what it means physically is cells x cell area. Our simulated pads are the paper's
+#     calibrated 20 x 15 grid over the 9DTact's 28 x 21 mm gel (TactileConfig): 300 cells of 1.4 x 1.4 mm =
+#     1.96 mm^2, the same grid the paper's detector counts on. So a cell count carries over unscaled:
+#     θ_on = 20 is 39 mm^2, 6.7 % of the pad, on our pads as on the paper's sensor (5 cells: 9.8 mm^2, 1.7 %).
+#   * The paper raises θ_on in simulation because its synthetic contact patches are larger than the robot's.
+#     Our gel model gives the two-object tasks the larger patches too: the median selected-finger patch over the
+#     contact frames of a settled grasp is ~55 cells on the fruits and ~30 on the cubes (flat faces that can
+#     cover the whole pad), against ~28 on the ball and ~15 on the peg. 20 sits below the fruit and cube
+#     patches (an opening needs a real grip, not a brushing fingertip), while it would sit at or above the
+#     ball's and peg's, which therefore keep the robot-like 5 (their labels and tests are unchanged).
+PAPER_SIM_THETA_ON = 20.0  # cells, Paper §III-A (simulation)
+TASK_THETA_ON: dict[str, float] = {"fruit": PAPER_SIM_THETA_ON, "cube": PAPER_SIM_THETA_ON}
+
+
+def task_event_config(task: str, base: EventConfig | None = None) -> EventConfig:
+    """``base`` (default ``EventConfig()``) with the task's θ_on default from ``TASK_THETA_ON``;
+    unlisted tasks (ball, peg, recorded data) keep ``base`` unchanged."""
+    base = EventConfig() if base is None else base
+    return dataclasses.replace(base, theta_on=TASK_THETA_ON[task]) if task in TASK_THETA_ON else base
 
 
 @dataclass(frozen=True)
