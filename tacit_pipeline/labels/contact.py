@@ -54,8 +54,8 @@ class EventConfig:
 #     θ_on = 20 is 39 mm^2, 6.7 % of the pad, on our pads as on the paper's sensor (5 cells: 9.8 mm^2, 1.7 %).
 #   * The paper raises θ_on in simulation because its synthetic contact patches are larger than the robot's.
 #     Our gel model gives the two-object tasks the larger patches too: the median selected-finger patch over the
-#     contact frames of a settled grasp is ~55 cells on the fruits and ~30 on the cubes (flat faces that can
-#     cover the whole pad), against ~28 on the ball and ~15 on the peg. 20 sits below the fruit and cube
+#     contact frames is 56 cells on fruit and 46 on cube (10 demonstrations each; flat cube faces can cover the
+#     whole pad), against 28 on the ball and 15 on the peg (one demonstration each). 20 sits below the fruit and cube
 #     patches (an opening needs a real grip, not a brushing fingertip), while it would sit at or above the
 #     ball's and peg's, which therefore keep the robot-like 5 (their labels and tests are unchanged).
 PAPER_SIM_THETA_ON = 20.0  # cells, Paper §III-A (simulation)

@@ -3,7 +3,8 @@
     python -m tacit_pipeline.sim.cli generate --task ball --n 10 --out DIR --seed 0
 
 writes ``n`` scripted demonstrations (by default two per placement region, regions taken
-in turn) with ``format.write_episode``. ``generate_dataset`` is the same as a function
+in turn) with ``format.write_episode``. Fruit and cube have 25 joint configurations: their
+paper dataset is ``--n 50``, each configuration twice (Paper §IV-B). ``generate_dataset`` is the same as a function
 for the Dagster assets.
 """
 from __future__ import annotations
