@@ -214,20 +214,20 @@ def _sim_log():
         for s_i, seed in enumerate((0, 1, 42)):
             for j in range(10):
                 for r in trial_rows("cube", policy, 1, 100 * s_i + j, j % 5, True, success=j < wins[seed]):
-                    r.update(eval_seed=seed, session=s_i, stage_stack1=r["time"] >= 9 and j < 4)
+                    r.update(eval_seed=seed, session=s_i, stage_cube1_stack=r["time"] >= 9 and j < 4)
                     rows.append(r)
     for policy, stacked in (("tacit", {1: 2, 3: 1}), ("a2_vt_fusion", {1: 0, 3: 1})):
         for case in (1, 3):
             for j in range(3):
                 for r in trial_rows("cube", policy, 1, 10 * case + j, case, True, split="heldout"):
-                    r.update(eval_seed=0, stage_stack1=j < stacked[case], stage_lift1_or_stack=True)
+                    r.update(eval_seed=0, stage_cube1_stack=j < stacked[case], stage_cube1_lift_or_stack=True)
                     rows.append(r)
     return pd.DataFrame(rows)
 
 
 def test_table_iv_per_seed_rates_and_missing_tasks():
     s = rp._summary(_sim_log(), CFG)
-    assert {"eval_seed", "stage_stack1"} <= set(s.columns)
+    assert {"eval_seed", "stage_cube1_stack"} <= set(s.columns)
     t = rp.table_sim_success(s, CFG)
     assert list(t.index) == ["Fruit placement", "Peg insertion", "Cube stack", "Bimanual handover"]
     assert t.loc["Cube stack", "TACIT"] == rp.seed_rates_cell([3, 1, 2], [10, 10, 10]) == "20.0 ± 8.2 % (6/30)"
@@ -245,6 +245,6 @@ def test_table_v_stage_counts_percentage_points_and_cases(tmp_path):
     assert t.loc["Cube stack 1", "TACIT vs. A2 3D VT fusion"] == "1 / 0"  # higher on case 1, tie on case 3
     assert t.loc["Cube lift 1 or stack", "TACIT − A2 3D VT fusion (pp)"] == "+0.0"
     assert t.loc["Cube lift 2 or stack", "TACIT"] == "—"  # a stage the log does not carry
-    assert t.loc["Cube stack 1", "A1 DP3"] == "—" and t.loc["Fruit fruit 1 lifted", "TACIT"] == "—"
+    assert t.loc["Cube stack 1", "A1 DP3"] == "—" and t.loc["Fruit orange lifted", "TACIT"] == "—"
     md = rp.render_report(_sim_log(), None, tmp_path, CFG)["markdown"]
     assert "## Table IV" in md and "## Table V" in md and "Design of these runs:" in md

@@ -333,7 +333,7 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
     return out
 
 
-STAGE_PREFIX = "stage_"  # per-step stage flags of a multi-stage task's log (e.g. stage_stack1)
+STAGE_PREFIX = "stage_"  # per-step stage flags of a multi-stage task's log (e.g. stage_cube1_stack)
 
 
 def _summarise_one(g: pd.DataFrame, row: dict, config: EvalConfig) -> dict:

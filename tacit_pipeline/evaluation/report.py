@@ -51,9 +51,9 @@ POLICY_LABELS = {
 MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",
                   "reach": "reached", "moved": "moved", "success": "success",
                   # stage metrics of the simulation benchmark (Table V): per-trial ``stage_*`` flags of the log
-                  ("fruit", "stage_lift_0"): "fruit 1 lifted", ("fruit", "stage_lift_1"): "fruit 2 lifted",
-                  ("cube", "stage_lift1_or_stack"): "lift 1 or stack", ("cube", "stage_stack1"): "stack 1",
-                  ("cube", "stage_lift2_or_stack"): "lift 2 or stack"}
+                  ("fruit", "stage_orange_lifted"): "orange lifted", ("fruit", "stage_lime_lifted"): "lime lifted",
+                  ("cube", "stage_cube1_lift_or_stack"): "lift 1 or stack", ("cube", "stage_cube1_stack"): "stack 1",
+                  ("cube", "stage_cube2_lift_or_stack"): "lift 2 or stack"}
 SIM_TASK_LABELS = {"fruit": "Fruit placement", "peg_grid": "Peg insertion", "cube": "Cube stack",
                    "handover": "Bimanual handover"}
 COVERAGE_COLUMNS = ("events", "events_per_demo", "retained", "total", "percent", "demos_covered",
@@ -79,8 +79,8 @@ class ReportConfig:
     sim_tasks: tuple[str, ...] = ("fruit", "peg_grid", "cube", "handover")
     eval_seeds: tuple[int, ...] = (0, 1, 42)
     sim_stage_measures: tuple[tuple[str, tuple[str, ...]], ...] = (
-        ("fruit", ("stage_lift_0", "stage_lift_1")),
-        ("cube", ("stage_lift1_or_stack", "stage_stack1", "stage_lift2_or_stack")),
+        ("fruit", ("stage_orange_lifted", "stage_lime_lifted")),
+        ("cube", ("stage_cube1_lift_or_stack", "stage_cube1_stack", "stage_cube2_lift_or_stack")),
         ("peg_grid", ("moved",)),
     )
     primary_split: str = "primary"
