@@ -59,7 +59,8 @@ class EventConfig:
 #     patches (an opening needs a real grip, not a brushing fingertip), while it would sit at or above the
 #     ball's and peg's, which therefore keep the robot-like 5 (their labels and tests are unchanged).
 PAPER_SIM_THETA_ON = 20.0  # cells, Paper §III-A (simulation)
-TASK_THETA_ON: dict[str, float] = {"fruit": PAPER_SIM_THETA_ON, "cube": PAPER_SIM_THETA_ON}
+# the paper's simulation tasks (fruit, cube, peg_grid) take the paper's simulation value
+TASK_THETA_ON: dict[str, float] = {t: PAPER_SIM_THETA_ON for t in ("fruit", "cube", "peg_grid")}
 
 
 def task_event_config(task: str, base: EventConfig | None = None) -> EventConfig:

@@ -5,8 +5,8 @@ paper fixes are the paper's (20 Hz control as on the robot, 30 s horizon, succes
 for 10 consecutive steps while quasi-static); the rest are our defaults.
 
 Control rate per task (issue 9 item 2): ball and peg run at the robot's 20 Hz
-(``timestep`` x ``substeps``); the paper's simulation tasks fruit and cube run at the
-paper's 30 Hz (§IV-C "IsaacLab runs at 30 Hz"), owned by ``SimConfig.task_rates``.
+(``timestep`` x ``substeps``); the paper's simulation tasks fruit, cube and peg_grid run at
+the paper's 30 Hz (§IV-C "IsaacLab runs at 30 Hz"), owned by ``SimConfig.task_rates``.
 ``SimConfig.for_task`` gives the config a task's environment runs with, so every episode
 records the fps it was simulated at.
 """
@@ -38,7 +38,7 @@ class TaskRate:
         return 1.0 / (self.control_hz * self.substeps)
 
 
-# fruit and cube: the paper's 30 Hz simulation rate (§IV-C); 17 substeps keep the physics step at
+# fruit, cube and peg_grid: the paper's 30 Hz simulation rate (§IV-C); 17 substeps keep the physics step at
 # 1/510 s ~ 1.96 ms, next to the 2 ms of ball and peg, so contacts behave alike on every task
 PAPER_SIM_RATE = TaskRate(control_hz=30.0, substeps=17)
 
@@ -58,6 +58,10 @@ class TaskConfig:
     # workspace, cropped above the table top (z = 0) by more than its depth noise, as DP3 crops the table
     workspace_min: tuple[float, float, float] = (0.15, -0.45, 0.012)
     workspace_max: tuple[float, float, float] = (1.0, 0.45, 0.7)
+    # the 12 x 16 cm placement support of ball and peg (its corners and centre are their five regions) and of the
+    # peg grid (Paper §IV-A, §IV-B): centre and half-size (m)
+    support_center: tuple[float, float] = (0.52, 0.04)
+    support_half: tuple[float, float] = (0.06, 0.08)
     floor_z: float = -0.75  # room floor under the table (a ball knocked off the table lands there)
     jitter: float = 0.006  # half-width (m) of the uniform placement jitter inside a region
     ball_radius: float = 0.035
@@ -74,6 +78,10 @@ class TaskConfig:
     fixture_hole_half: float = 0.026  # square hole half-width (6 mm clearance per side)
     fixture_wall: float = 0.025
     fixture_height: float = 0.05
+    # peg grid (Paper §IV-B "a paired 3 x 3 peg/hole grid over 12 x 16 cm"): the peg on a grid of this shape over
+    # the support above (x, y counts), the hole translated with it: at the grid's centre configuration the hole is
+    # at ``fixture_center_xy``, the peg at ``support_center``
+    peg_grid_shape: tuple[int, int] = (3, 3)
     # fruit placement (Paper §IV-B): an orange and a lime, each on a 10 x 4 cm support, into the basket above
     orange_radius: float = 0.035
     lime_radius: float = 0.03
@@ -187,7 +195,8 @@ class SimConfig:
     impratio: float = 10.0
     noise: bool = True  # camera depth noise and tactile dropout
     # per-task control rate; a task listed here runs at its own rate (replacing timestep / substeps above)
-    task_rates: dict[str, TaskRate] = field(default_factory=lambda: {"fruit": PAPER_SIM_RATE, "cube": PAPER_SIM_RATE})
+    task_rates: dict[str, TaskRate] = field(default_factory=lambda: {"fruit": PAPER_SIM_RATE, "cube": PAPER_SIM_RATE,
+                                                                     "peg_grid": PAPER_SIM_RATE})
     robot: RobotConfig = field(default_factory=RobotConfig)
     camera: CameraConfig = field(default_factory=lambda: CameraConfig(eye=CAMERA_EYE, target=CAMERA_TARGET))
     tactile: TactileConfig = field(default_factory=TactileConfig)

@@ -7,7 +7,11 @@ arrays: the scripted expert drives this same ``step``.
 
 Action = 23 joint position targets (7 arm + 16 hand, order in ``robot.JOINT_NAMES``),
 held for ``config.substeps`` physics steps (20 Hz control for ball and peg, the task's
-``SimConfig.task_rates`` entry for fruit and cube: 30 Hz).
+``SimConfig.task_rates`` entry for fruit, cube and peg_grid: 30 Hz).
+
+peg_grid (Paper §IV-B): ``reset`` moves the fixture's mocap body to the configuration's hole
+xy (with the peg's jitter, the pair translates together); ``receptacle_xy`` reports it and the
+success criterion checks the peg against it.
 """
 from __future__ import annotations
 
@@ -31,6 +35,8 @@ from tacit_pipeline.sim.robot import (
 )
 from tacit_pipeline.sim.tactile import TactileSensor
 from tacit_pipeline.sim.tasks import (
+    FIXTURE_BODY,
+    GRID_TASKS,
     OBJECT_NAMES,
     build_model,
     check_task,
@@ -39,6 +45,7 @@ from tacit_pipeline.sim.tasks import (
     quasi_static,
     rest_heights,
     success_streak,
+    target_xy,
 )
 
 RESET_CLEARANCE = 1e-4  # m the object starts above its resting height (settles during settle_time)
@@ -80,6 +87,10 @@ class SimEnv:
         sid = lambda n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, n)  # noqa: E731
         self._tips = [sid(n) for n in TIP_SITES]
         self._palm = sid("palm")
+        # peg_grid: the fixture's mocap slot; its hole xy is set at every reset
+        self._fixture_mocap = (int(self.model.body_mocapid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY,
+                                                                             FIXTURE_BODY)])
+                               if task in GRID_TASKS else None)
         self._ctrl_lo = self.model.actuator_ctrlrange[:, 0].copy()
         self._ctrl_hi = self.model.actuator_ctrlrange[:, 1].copy()
         self._rng = np.random.default_rng(0)
@@ -118,6 +129,16 @@ class SimEnv:
         """Largest linear speed (m/s) among the movable objects."""
         return float(max(np.linalg.norm(self.data.qvel[a:a + 3]) for a in self._obj_dof))
 
+    def receptacle_xy(self) -> np.ndarray:
+        """(2,) centre of the goal: ``tasks.target_xy``, or (peg_grid) the hole where this reset put the fixture."""
+        if self._fixture_mocap is None:
+            return target_xy(self.task, self.config.task)
+        return self.data.mocap_pos[self._fixture_mocap, :2].copy()
+
+    def fixture_xy(self) -> np.ndarray | None:
+        """peg_grid: the (2,) hole xy of this reset (recorded in the episode's attrs); other tasks: None."""
+        return None if self._fixture_mocap is None else self.receptacle_xy()
+
     def joint_positions(self) -> np.ndarray:
         return self.data.qpos[self._qpos].copy()
 
@@ -137,7 +158,8 @@ class SimEnv:
         """Robot at home with the hand open, object in placement region ``placement`` (index
         0..4 or an explicit (2,) xy such as a ``tasks.HELDOUT`` row, recorded as placement -1)
         with seeded jitter; a pair task's objects at joint configuration 0..24 (or an explicit
-        (2, 2)); returns the first frame."""
+        (2, 2)); peg_grid's (peg, hole) pair 0..8 (or an explicit (2, 2)), the fixture moved with the
+        peg; returns the first frame."""
         c = self.config
         rng = np.random.default_rng([int(seed), 0])
         mujoco.mj_resetData(self.model, self.data)
@@ -148,6 +170,8 @@ class SimEnv:
         for a, (x, y), z in zip(self._obj_qpos, xy, rest_heights(self.task, c.task)):
             self.data.qpos[a:a + 3] = [x, y, z + RESET_CLEARANCE]
             self.data.qpos[a + 3:a + 7] = [1.0, 0.0, 0.0, 0.0]
+        if self._fixture_mocap is not None:
+            self.data.mocap_pos[self._fixture_mocap] = [xy[1, 0], xy[1, 1], 0.0]
         mujoco.mj_forward(self.model, self.data)
         for _ in range(int(round(c.settle_time / c.timestep))):
             mujoco.mj_step(self.model, self.data)
@@ -173,7 +197,7 @@ class SimEnv:
         return self.frame()
 
     def _update_success(self) -> None:
-        ok = endpoint_ok(self.task, self.object_poses(), self.config.task)
+        ok = endpoint_ok(self.task, self.object_poses(), self.config.task, self.fixture_xy())
         still = quasi_static(self.object_speed(), self.config.task)
         self._streak = success_streak(self._streak, ok, still)
         if self._streak >= self.config.task.success_hold_steps:

@@ -29,7 +29,6 @@ from tacit_pipeline.episodes.format import Episode
 from tacit_pipeline.sim.config import SimConfig
 from tacit_pipeline.sim.env import SimEnv
 from tacit_pipeline.sim.robot import FINGERS, N_JOINTS, home_q, ik_model
-from tacit_pipeline.sim.tasks import target_xy
 
 PALM_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # palm +z = world -z
 
@@ -165,7 +164,7 @@ class ScriptedExpert:
         grasp = np.array([grasp_xy[0], grasp_xy[1], grasp_z])
         pre = grasp + np.array([0.0, 0.0, e.pregrasp_height])
         lift = grasp + np.array([0.0, 0.0, e.lift_height])
-        goal_xy = target_xy(self.task, tc)
+        goal_xy = self.env.receptacle_xy()  # peg_grid: the hole of this configuration
         phases = [
             Phase("approach", self._dur(e.approach_time), pre, self._via(self.palm_start, pre, e.approach_arc),
                   yaw_end=yaw),
@@ -246,7 +245,8 @@ class ScriptedExpert:
 
 
 def make_expert(task: str, env: SimEnv, rng: np.random.Generator, config: SimConfig) -> ScriptedExpert:
-    """The task's scripted expert: one pick (ball, peg) or two (fruit, cube: ``pick_place.PairExpert``)."""
+    """The task's scripted expert: one pick (ball, peg, peg_grid: the peg expert aimed at the moved
+    hole) or two (fruit, cube: ``pick_place.PairExpert``)."""
     from tacit_pipeline.sim.pick_place import PairExpert  # it builds on this module's expert
     from tacit_pipeline.sim.tasks import PAIR_TASKS
 
@@ -301,5 +301,6 @@ def generate_demo(task: str, placement, seed: int, config: SimConfig | None = No
         object_names=list(env.object_names),
         attrs={"success": bool(env.success()), "seed": int(seed), "generator": "scripted_expert",
                "workspace_min": list(config.task.workspace_min), "workspace_max": list(config.task.workspace_max),
-               "start_arm_jitter": float(config.start_arm_jitter)},
+               "start_arm_jitter": float(config.start_arm_jitter),
+               **({} if env.fixture_xy() is None else {"fixture_xy": [float(v) for v in env.fixture_xy()]})},
     )

@@ -13,11 +13,22 @@ Fruit: an orange and a lime into the basket. Cube: cube 1 onto a fixed base bloc
 cube 2 onto cube 1 (the stage metrics of Table V are sequential: the second-cube stage
 requires the first stack, so both cubes are moved and the tower has a fixed foundation).
 
+Peg grid (Paper §IV-B "a paired 3 x 3 peg/hole grid over 12 x 16 cm", the paper's
+simulated peg insertion): the peg of task peg on a 3 x 3 grid over the same 12 x 16 cm
+support, the fixture translated with it (peg and hole move together, the peg-to-hole offset
+is that of task peg at every configuration). Placement index i = 0..8 is grid point
+(i // 3, i % 3) along (x, y); a configuration is the pair (peg xy, hole xy), a (2, 2) row
+as the pair tasks' joint cases, so explicit held-out pairs are (2, 2) arrays too. The
+seeded jitter translates the pair together (one offset). The fixture is a mocap body placed
+at reset; the episode records the hole xy in its attribute ``fixture_xy``. Held-out: the
+four grid-cell centres, 50.0 mm from the nearest demonstrated pair (Paper §IV-D).
+
 Success (Paper §IV-D, simulation): the endpoint geometry holds for ``success_hold_steps``
 consecutive control steps while the objects are quasi-static (speed below a threshold):
 ball centre inside the basket volume; peg bottom below the fixture top with its centre
-inside the hole; both fruits inside the basket (containment); the tower base / cube 1 /
-cube 2 in relative pose (stacked).
+inside the hole (peg_grid: the hole where its configuration put the fixture, relative
+pose); both fruits inside the basket (containment); the tower base / cube 1 / cube 2 in
+relative pose (stacked).
 
 Geom groups: 0 static scene, 1 robot, 2 movable objects, 3 invisible helpers.
 """
@@ -31,11 +42,14 @@ from tacit_pipeline.sim.robot import actuators_xml, arm_xml
 
 SINGLE_TASKS = ("ball", "peg")
 PAIR_TASKS = ("fruit", "cube")  # two movable objects, two grasps per demonstration
-TASKS = SINGLE_TASKS + PAIR_TASKS
-_CENTRE = np.array([0.52, 0.04])
-_HALF = np.array([0.06, 0.08])  # 12 x 16 cm support
+GRID_TASKS = ("peg_grid",)  # one movable object; its fixture moves with it (a (peg, hole) pair per configuration)
+FIXTURE_TASKS = ("peg", "peg_grid")  # a peg inserted into a fixture
+TASKS = SINGLE_TASKS + PAIR_TASKS + GRID_TASKS
+_CENTRE = np.array(TaskConfig().support_center)
+_HALF = np.array(TaskConfig().support_half)  # 12 x 16 cm support
 _CORNERS = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]], float)
-OBJECT_NAMES = {"ball": ["ball"], "peg": ["peg"], "fruit": ["orange", "lime"], "cube": ["cube1", "cube2"]}
+OBJECT_NAMES = {"ball": ["ball"], "peg": ["peg"], "fruit": ["orange", "lime"], "cube": ["cube1", "cube2"],
+                "peg_grid": ["peg"]}
 
 
 def corner_centre_positions(centre, half) -> np.ndarray:
@@ -79,6 +93,31 @@ def cube_heldout(centre, half) -> np.ndarray:
     return 0.5 * (p[:-1] + p[1:])
 
 
+def grid_positions(centre, half, shape=(3, 3)) -> np.ndarray:
+    """Peg grid (Paper §IV-B): the (nx * ny, 2) points of an nx x ny grid spanning 2 * half
+    about ``centre``, row i = (x index i // ny, y index i % ny)."""
+    c, h = np.asarray(centre, float), np.asarray(half, float)
+    xs, ys = (np.linspace(-1.0, 1.0, int(n)) for n in shape)
+    return c[None] + np.array([[x, y] for x in xs for y in ys]) * h
+
+
+def grid_heldout(centre, half, shape=(3, 3)) -> np.ndarray:
+    """Peg grid held-out points (Paper §IV-D): the centres ((nx - 1) * (ny - 1), 2) of the grid
+    cells, same order as ``grid_positions``. A cell centre is the point of its cell farthest from
+    the grid points, half the cell diagonal from its four corners: the 3 x 3 grid over 12 x 16 cm
+    has 6 x 8 cm cells, so sqrt(30^2 + 40^2) = 50.0 mm, the paper's held-out separation."""
+    p = grid_positions(centre, half, shape).reshape(int(shape[0]), int(shape[1]), 2)
+    return (0.25 * (p[:-1, :-1] + p[1:, :-1] + p[:-1, 1:] + p[1:, 1:])).reshape(-1, 2)
+
+
+def paired_placements(peg: np.ndarray, cfg: TaskConfig) -> np.ndarray:
+    """Peg grid configurations (N, 2, 2): row i = (peg xy, hole xy), the hole translated with the
+    peg from its centre configuration (peg at ``support_center``, hole at ``fixture_center_xy``)."""
+    p = np.asarray(peg, float)
+    hole = p - np.asarray(cfg.support_center) + np.asarray(cfg.fixture_center_xy)
+    return np.stack([p, hole], axis=1)
+
+
 def joint_placements(first: np.ndarray, second: np.ndarray) -> np.ndarray:
     """All joint configurations (N1 * N2, 2, 2) of two objects: row i = (first[i // N2], second[i % N2])."""
     a, b = np.asarray(first, float), np.asarray(second, float)
@@ -99,14 +138,18 @@ _PAIRS = _pair_sets(TaskConfig())
 # per-object demonstrated positions (K, 5, 2) and held-out positions (K, 4, 2) of the pair tasks
 OBJECT_POSITIONS: dict[str, np.ndarray] = {t: v[0] for t, v in _PAIRS.items()}
 OBJECT_HELDOUT: dict[str, np.ndarray] = {t: v[1] for t, v in _PAIRS.items()}
-# ball / peg: (5, 2) xy region centres and (4, 2) held-out xy; fruit / cube: (25, 2, 2) and (16, 2, 2) joint cases
+_TC = TaskConfig()
+# ball / peg: (5, 2) xy region centres and (4, 2) held-out xy; fruit / cube: (25, 2, 2) and (16, 2, 2) joint cases;
+# peg_grid: (9, 2, 2) and (4, 2, 2) (peg xy, hole xy) pairs
 PLACEMENTS: dict[str, np.ndarray] = {
     **{t: corner_centre_positions(_CENTRE, _HALF) for t in SINGLE_TASKS},
     **{t: joint_placements(*OBJECT_POSITIONS[t]) for t in PAIR_TASKS},
+    "peg_grid": paired_placements(grid_positions(_CENTRE, _HALF, _TC.peg_grid_shape), _TC),
 }
 HELDOUT: dict[str, np.ndarray] = {
     **{t: _CENTRE[None] + 0.5 * _CORNERS * _HALF for t in SINGLE_TASKS},
     **{t: joint_placements(*OBJECT_HELDOUT[t]) for t in PAIR_TASKS},
+    "peg_grid": paired_placements(grid_heldout(_CENTRE, _HALF, _TC.peg_grid_shape), _TC),
 }
 STATIC = 'group="0" contype="1" conaffinity="3"'
 MOVABLE = 'group="2" contype="1" conaffinity="3"'
@@ -128,7 +171,8 @@ def n_objects(task: str) -> int:
 
 def placement_xy(task: str, placement: int | np.ndarray) -> np.ndarray:
     """Region centre (2,) of placement index 0..4, or an explicit xy (e.g. a HELDOUT row);
-    for a pair task the joint configuration (2, 2) of index 0..24, or an explicit (2, 2)."""
+    for a pair task the joint configuration (2, 2) of index 0..24, or an explicit (2, 2);
+    for peg_grid the (peg xy, hole xy) pair (2, 2) of index 0..8, or an explicit pair."""
     check_task(task)
     if np.ndim(placement) == 0:
         p = int(placement)
@@ -143,8 +187,11 @@ def placement_xy(task: str, placement: int | np.ndarray) -> np.ndarray:
 
 
 def jittered_xy(task: str, placement, rng: np.random.Generator, cfg: TaskConfig) -> np.ndarray:
-    """Object xy: the region centre plus uniform jitter of half-width ``cfg.jitter`` (each object its own)."""
+    """Object xy: the region centre plus uniform jitter of half-width ``cfg.jitter`` (each object its own;
+    peg_grid: one offset shared by the peg and the hole, which translate together)."""
     centre = placement_xy(task, placement)
+    if task in GRID_TASKS:
+        return centre + rng.uniform(-cfg.jitter, cfg.jitter, size=2)[None]
     return centre + rng.uniform(-cfg.jitter, cfg.jitter, size=centre.shape)
 
 
@@ -152,8 +199,8 @@ def rest_heights(task: str, cfg: TaskConfig) -> np.ndarray:
     """Centre height (K,) of each movable object resting on the table."""
     check_task(task)
     return np.asarray({
-        "ball": [cfg.ball_radius], "peg": [cfg.peg_half[2]], "fruit": [cfg.orange_radius, cfg.lime_radius],
-        "cube": [cfg.cube_half, cfg.cube_half],
+        "ball": [cfg.ball_radius], "peg": [cfg.peg_half[2]], "peg_grid": [cfg.peg_half[2]],
+        "fruit": [cfg.orange_radius, cfg.lime_radius], "cube": [cfg.cube_half, cfg.cube_half],
     }[task], float)
 
 
@@ -175,8 +222,7 @@ def basket_xml(cfg: TaskConfig) -> str:
     ])
 
 
-def fixture_xml(cfg: TaskConfig) -> str:
-    cx, cy = cfg.fixture_center_xy
+def _fixture_walls(cx: float, cy: float, cfg: TaskConfig) -> str:
     a, w, h = cfg.fixture_hole_half, cfg.fixture_wall, cfg.fixture_height
     col = "0.2 0.45 0.75 1"
     return "".join([
@@ -185,6 +231,22 @@ def fixture_xml(cfg: TaskConfig) -> str:
         _box("fixture_yn", (cx, cy - a - w / 2, h / 2), (a, w / 2, h / 2), col),
         _box("fixture_yp", (cx, cy + a + w / 2, h / 2), (a, w / 2, h / 2), col),
     ])
+
+
+def fixture_xml(cfg: TaskConfig) -> str:
+    """The peg task's fixture: four static walls around the hole at ``fixture_center_xy``."""
+    return _fixture_walls(*cfg.fixture_center_xy, cfg)
+
+
+FIXTURE_BODY = "fixture"  # peg_grid: the mocap body carrying the fixture (its position is the hole centre)
+
+
+def moving_fixture_xml(cfg: TaskConfig) -> str:
+    """The peg grid's fixture: the same walls on a mocap body at the hole centre (the env moves it
+    to the configuration's hole xy at reset; mocap bodies are fixed in the physics, as static geoms)."""
+    cx, cy = cfg.fixture_center_xy
+    return f'<body name="{FIXTURE_BODY}" mocap="true" pos="{_f((cx, cy, 0.0))}">{_fixture_walls(0.0, 0.0, cfg)}</body>'
+
 
 
 def cube_base_xml(cfg: TaskConfig) -> str:
@@ -226,8 +288,10 @@ def object_xml(task: str, cfg: TaskConfig) -> str:
 
 
 def receptacle_xml(task: str, cfg: TaskConfig) -> str:
-    """The static goal of the task: basket (ball, fruit), fixture (peg), base block (cube)."""
-    return {"ball": basket_xml, "fruit": basket_xml, "peg": fixture_xml, "cube": cube_base_xml}[task](cfg)
+    """The static goal of the task: basket (ball, fruit), fixture (peg), base block (cube); peg_grid: the
+    fixture on a mocap body."""
+    return {"ball": basket_xml, "fruit": basket_xml, "peg": fixture_xml, "cube": cube_base_xml,
+            "peg_grid": moving_fixture_xml}[task](cfg)
 
 
 def scene_xml(task: str, config: SimConfig) -> str:
@@ -253,10 +317,12 @@ def build_model(task: str, config: SimConfig) -> mujoco.MjModel:
 
 
 def target_xy(task: str, cfg: TaskConfig) -> np.ndarray:
-    """Centre (2,) of the receptacle: basket (ball, fruit), fixture hole (peg) or base block (cube)."""
+    """Centre (2,) of the receptacle: basket (ball, fruit), fixture hole (peg) or base block (cube);
+    peg_grid: the hole of its centre configuration (the env knows where a configuration moved it:
+    ``SimEnv.receptacle_xy``)."""
     check_task(task)
     return np.asarray({"ball": cfg.basket_center_xy, "fruit": cfg.basket_center_xy, "peg": cfg.fixture_center_xy,
-                       "cube": cfg.cube_base_center_xy}[task], float)
+                       "cube": cfg.cube_base_center_xy, "peg_grid": cfg.fixture_center_xy}[task], float)
 
 
 def _quat_to_mat(quat: np.ndarray) -> np.ndarray:
@@ -311,11 +377,33 @@ def cube_tower(poses: np.ndarray, cfg: TaskConfig) -> bool:
     return stacked(cube_base_pose(cfg), c1, cfg, cfg.cube_base_half) and stacked(c1, c2, cfg)
 
 
-def endpoint_ok(task: str, poses: np.ndarray, cfg: TaskConfig) -> bool:
+def peg_inserted(pose7: np.ndarray, hole_xy, cfg: TaskConfig) -> bool:
+    """Peg endpoint: the peg centre inside the square hole at ``hole_xy`` and its bottom below the
+    fixture top (relative pose of peg and hole)."""
+    p = np.asarray(pose7, float)
+    inside = bool(np.all(np.abs(p[:2] - np.asarray(hole_xy, float)) < cfg.fixture_hole_half))
+    return inside and peg_bottom_z(p, cfg) < cfg.fixture_height
+
+
+def _fixture_xy(task: str, fixture_xy) -> np.ndarray:
+    if fixture_xy is None:
+        raise ValueError(f"sim {task}: field fixture_xy: expected the hole xy of the configuration (the fixture "
+                         "moves with the peg; episodes record it in attrs['fixture_xy']), got None")
+    xy = np.asarray(fixture_xy, float)
+    if xy.shape != (2,):
+        raise ValueError(f"sim {task}: field fixture_xy: expected (2,), got shape {xy.shape}")
+    return xy
+
+
+def endpoint_ok(task: str, poses: np.ndarray, cfg: TaskConfig, fixture_xy=None) -> bool:
     """Task endpoint geometry (Paper §IV-D): ball inside the basket volume; peg inserted
     (bottom below the fixture top, centre inside the hole); both fruits in the basket; the
-    cube tower stacked. ``poses``: (7,) or (K, 7) truth poses of the task's objects."""
+    cube tower stacked. ``poses``: (7,) or (K, 7) truth poses of the task's objects.
+    ``fixture_xy``: peg_grid only (required there), the hole xy its configuration put the fixture at."""
     check_task(task)
+    if task in GRID_TASKS:
+        p = np.asarray(poses, float)
+        return peg_inserted(p[0] if p.ndim == 2 else p, _fixture_xy(task, fixture_xy), cfg)
     if task == "fruit":
         return fruit_contained(poses, cfg)
     if task == "cube":
@@ -326,8 +414,7 @@ def endpoint_ok(task: str, poses: np.ndarray, cfg: TaskConfig) -> bool:
     if task == "ball":
         inner = np.asarray(cfg.basket_inner_half)
         return bool(np.all(np.abs(p[:2] - c) < inner) and 0.0 < p[2] < cfg.basket_wall_height)
-    inside = bool(np.all(np.abs(p[:2] - c) < cfg.fixture_hole_half))
-    return inside and peg_bottom_z(p, cfg) < cfg.fixture_height
+    return peg_inserted(p, c, cfg)
 
 
 def quasi_static(speed: float, cfg: TaskConfig) -> bool:
@@ -341,13 +428,13 @@ def success_streak(previous: int, ok: bool, still: bool) -> int:
     return previous + 1 if (ok and still) else 0
 
 
-def success_over(task: str, objects: np.ndarray, speeds: np.ndarray, cfg: TaskConfig) -> bool:
+def success_over(task: str, objects: np.ndarray, speeds: np.ndarray, cfg: TaskConfig, fixture_xy=None) -> bool:
     """The simulation success rule over a recorded trajectory (Paper §IV-D): endpoint geometry
     held ``success_hold_steps`` consecutive steps while quasi-static. ``objects`` (T, K, 7),
-    ``speeds`` (T,) the largest object speed per step."""
+    ``speeds`` (T,) the largest object speed per step; ``fixture_xy`` as ``endpoint_ok`` (peg_grid)."""
     streak = 0
     for poses, speed in zip(np.asarray(objects, float), np.asarray(speeds, float)):
-        streak = success_streak(streak, endpoint_ok(task, poses, cfg), quasi_static(speed, cfg))
+        streak = success_streak(streak, endpoint_ok(task, poses, cfg, fixture_xy), quasi_static(speed, cfg))
         if streak >= cfg.success_hold_steps:
             return True
     return False
@@ -382,11 +469,25 @@ def cube_stages(objects: np.ndarray, cfg: TaskConfig) -> dict[str, bool]:
             "cube2_lift_or_stack": bool(np.any(lift2 & after_stack1))}
 
 
+def peg_grid_stages(objects: np.ndarray) -> dict[str, bool]:
+    """Peg grid stage metric of Table V (Paper §IV-D "peg displacement"): "peg moved", the
+    evaluation's ``object_moved`` (3-D displacement from the first frame over
+    ``EvalConfig.moved_threshold``), the same rule as the trial summary's ``moved`` column."""
+    from tacit_pipeline.evaluation.metrics import EvalConfig, object_moved  # the threshold's owner
+
+    return {"peg_moved": object_moved(np.asarray(objects, float)[:, 0, :3], EvalConfig())}
+
+
+STAGE_TASKS = PAIR_TASKS + GRID_TASKS  # the tasks of Table V with stage metrics
+
+
 def stage_metrics(task: str, objects: np.ndarray, cfg: TaskConfig) -> dict[str, bool]:
-    """Table V's fixed stage metrics of a pair task over a trajectory (T, K, 7)."""
+    """Table V's fixed stage metrics of a simulation task over a trajectory (T, K, 7)."""
     check_task(task)
-    if task not in PAIR_TASKS:
-        raise ValueError(f"sim {task}: field task: stage metrics exist for {PAIR_TASKS}")
+    if task not in STAGE_TASKS:
+        raise ValueError(f"sim {task}: field task: stage metrics exist for {STAGE_TASKS}")
+    if task in GRID_TASKS:
+        return peg_grid_stages(objects)
     return fruit_stages(objects, cfg) if task == "fruit" else cube_stages(objects, cfg)
 
 
@@ -404,7 +505,7 @@ def _box_distance(pose7, p, half) -> np.ndarray:
 
 def surface_distance(task: str, pose7: np.ndarray, points: np.ndarray, cfg: TaskConfig, obj: int = 0) -> np.ndarray:
     """Unsigned distance (N,) from world points (N,3) to the surface of movable object ``obj``
-    (sphere for the ball and the fruits, box for the peg and the cubes), from its (7,) truth pose."""
+    (sphere for the ball and the fruits, box for the peg (peg, peg_grid) and the cubes), from its (7,) truth pose."""
     check_task(task)
     p = np.atleast_2d(np.asarray(points, float))
     pose7 = np.asarray(pose7, float)
