@@ -2,9 +2,10 @@
 
 Runs n seeded demonstrations (placements in turn, seeds first..first+n-1, the schedule of
 `tacit-sim generate`) and prints the success rate, frames and seconds per demonstration.
-Tasks: every ``tacit_pipeline.sim.tasks.TASKS`` (default: all four). Fruit and cube have 25
+Tasks: every ``tacit_pipeline.sim.tasks.TASKS`` (default: all of them). Fruit and cube have 25
 joint configurations, so ``--n 50`` is their full set, each demonstrated twice (Paper §IV-B);
-they also print the Table V stage metrics over the demonstrations.
+peg_grid has 9 (peg, hole) pairs, ``--n 18`` its full set. These three also print the Table V
+stage metrics over the demonstrations.
 
 ``--camera W H`` renders a smaller camera: the camera only reads the scene (rays), so the
 physics and hence the success are the same, minutes faster.
@@ -24,7 +25,7 @@ def run(task: str, n: int = 20, seed: int = 0, start_jitter: float = 0.0,
     from tacit_pipeline.sim.cli import demo_schedule
     from tacit_pipeline.sim.config import SimConfig
     from tacit_pipeline.sim.expert import generate_demo
-    from tacit_pipeline.sim.tasks import PAIR_TASKS, stage_metrics
+    from tacit_pipeline.sim.tasks import STAGE_TASKS, stage_metrics
 
     ok, frames, secs, fps, stages = [], [], [], 0.0, []
     for placement, s in tqdm(demo_schedule(task, n, seed), desc=f"expert {task}", unit="demo"):
@@ -37,7 +38,7 @@ def run(task: str, n: int = 20, seed: int = 0, start_jitter: float = 0.0,
         ok.append(bool(ep.attrs["success"]))
         frames.append(ep.n_frames)
         fps = ep.fps
-        if task in PAIR_TASKS:
+        if task in STAGE_TASKS:
             stages.append(stage_metrics(task, ep.objects, config.task))
     rate = float(np.mean(ok))
     print(f"[expert] {task} at {fps:g} Hz (start jitter {start_jitter} rad): {sum(ok)}/{n} successful "
