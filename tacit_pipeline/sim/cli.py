@@ -4,7 +4,8 @@
 
 writes ``n`` scripted demonstrations (by default two per placement region, regions taken
 in turn) with ``format.write_episode``. Fruit and cube have 25 joint configurations: their
-paper dataset is ``--n 50``, each configuration twice (Paper §IV-B). ``generate_dataset`` is the same as a function
+paper dataset is ``--n 50``, each configuration twice (Paper §IV-B); peg_grid has 9 (peg, hole)
+pairs, its paper dataset ``--n 18``. ``generate_dataset`` is the same as a function
 for the Dagster assets.
 """
 from __future__ import annotations
