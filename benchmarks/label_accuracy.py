@@ -9,7 +9,7 @@ ball 12 events in 10 demonstrations (1.2), 1,187/3,925 frames retained (30.2 %),
 (no directories: the raw directories of ball and peg under ``TACIT_DATA_ROOT``, default ``data``)
 
 Each task's events use its θ_on default (``labels.contact.task_event_config``: 5 for ball and
-peg, 20 for fruit and cube); ``--theta-on`` overrides it for every task. With two objects
+peg, 20 for fruit, cube and peg_grid); ``--theta-on`` overrides it for every task. With two objects
 (fruit, cube) an onset centroid is scored against the nearest object's surface.
 
 The true object poses (truth/objects) are read here, by the evaluator only; the label chain

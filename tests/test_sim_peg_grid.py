@@ -144,3 +144,17 @@ def test_demo_inserts_the_peg_into_the_moved_hole():
     assert success_over("peg_grid", ep.objects, np.zeros(ep.n_frames), CFG, fixture_xy=hole)
     assert np.all(np.abs(ep.objects[-1, 0, :2] - hole) < CFG.fixture_hole_half)
     assert stage_metrics("peg_grid", ep.objects, CFG) == {"peg_moved": True}
+
+
+def test_heldout_pair_demo_replays():
+    """A demonstration at a held-out pair (placement -1) replays from its (2, 2) pair and seed."""
+    from tacit_pipeline.sim.replay import replay_episode, reset_target
+
+    pair = HELDOUT["peg_grid"][1]
+    ep = generate_demo("peg_grid", pair, 1, small_config())
+    assert ep.placement == -1 and ep.attrs["success"] is True
+    assert np.allclose(reset_target(ep, pair), pair)
+    with pytest.raises(ValueError, match="placement"):
+        reset_target(ep, pair[0])  # a peg xy alone is not a peg_grid placement
+    res = replay_episode(ep, small_config(), xy=pair)
+    assert res.outcome_matches and res.object_error_final_mm < 1.0

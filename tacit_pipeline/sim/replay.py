@@ -84,9 +84,12 @@ def replay_config(
 
 def reset_target(ep: Episode, xy=None):
     """What ``SimEnv.reset`` needs to put the object where the recording began: the placement
-    index, or the explicit ``xy`` of a held-out placement (recorded as placement -1)."""
+    index, or the explicit ``xy`` of a held-out placement (recorded as placement -1), in the
+    task's shape: (2,) for ball and peg, (2, 2) for the pair tasks and peg_grid (a ``HELDOUT`` row)."""
     if xy is not None:
-        return np.asarray(xy, dtype=np.float64).reshape(2)
+        from tacit_pipeline.sim.tasks import placement_xy
+
+        return placement_xy(ep.task, np.asarray(xy, dtype=np.float64))
     if ep.placement < 0:
         raise ValueError(
             f"episode {ep.episode_id}: field 'placement': expected a region index >= 0 "
