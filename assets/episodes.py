@@ -44,13 +44,14 @@ EPISODE_PARTITIONS = {t: dg.DynamicPartitionsDefinition(name=f"{t}_episodes") fo
 SENSOR_INTERVAL_S = 30  # how often the sensor lists a recorded directory
 
 
-def observation_config(settings: TacitSettings) -> ObservationConfig:
-    """Label-chain config of the run (θ_on and an explicit crop from settings; everything else the SPEC's
-    defaults; crop None: each episode's workspace box)."""
+def observation_config(settings: TacitSettings, task: str) -> ObservationConfig:
+    """Label-chain config of ``task`` in this run (θ_on: the settings' override, else the task's default;
+    an explicit crop from settings; everything else the SPEC's defaults; crop None: each episode's workspace
+    box)."""
     cfg = ObservationConfig()
     crop = {} if settings.crop_min is None or settings.crop_max is None else \
         {"crop_min": tuple(settings.crop_min), "crop_max": tuple(settings.crop_max)}
-    return dataclasses.replace(cfg, events=dataclasses.replace(cfg.events, theta_on=settings.theta_on),
+    return dataclasses.replace(cfg, events=dataclasses.replace(cfg.events, theta_on=settings.task_theta_on(task)),
                                cloud=dataclasses.replace(cfg.cloud, **crop))
 
 
@@ -105,20 +106,21 @@ def episode_set(instance: dg.DagsterInstance, settings: TacitSettings, task: str
     return [by_name[n] for n in sorted(by_name)]
 
 
-def label_episode(settings: TacitSettings, path: Path) -> tuple[EpisodeLabels, dict]:
+def label_episode(settings: TacitSettings, task: str, path: Path) -> tuple[EpisodeLabels, dict]:
     """The label chain of one episode store with the run's config and the episode's own crop
     box (settings' crop, else its calibration workspace); returns (labels, observation record)."""
     ep = fmt.read_episode(path)
     calib = episode_calibration(ep)
-    cfg = with_calibration_workspace(observation_config(settings), calib, ep.episode_id)
+    cfg = with_calibration_workspace(observation_config(settings, task), calib, ep.episode_id)
     return episode_labels(ep, cfg), observation_record(cfg, calib)
 
 
-def expected_record(settings: TacitSettings, path: Path) -> dict:
+def expected_record(settings: TacitSettings, task: str, path: Path) -> dict:
     """The observation record ``label_episode`` would store for ``path`` (calibration only read)."""
     ep = fmt.read_episode(path, arrays=set())
     calib = episode_calibration(ep)
-    return observation_record(with_calibration_workspace(observation_config(settings), calib, ep.episode_id), calib)
+    cfg = with_calibration_workspace(observation_config(settings, task), calib, ep.episode_id)
+    return observation_record(cfg, calib)
 
 
 def stored_labels(settings: TacitSettings, task: str, path: Path, digest: str) -> "tuple[EpisodeLabels | None, str]":
@@ -130,7 +132,7 @@ def stored_labels(settings: TacitSettings, task: str, path: Path, digest: str) -
     attrs = read_labels_attrs(store)
     if attrs.get("source_digest") != digest:
         return None, "its partition was built from other bytes of the raw store"
-    diff = record_difference(attrs.get("observation") or {}, expected_record(settings, path))
+    diff = record_difference(attrs.get("observation") or {}, expected_record(settings, task, path))
     if diff is not None:
         return None, f"its partition was built with another observation config ({diff})"
     return read_labels_store(store)[0], "reused"
@@ -154,7 +156,7 @@ def episode_labels_asset(task: str) -> dg.AssetsDefinition:
                 if gate.rejected:
                     raise ValueError(gate.fault_lines()[0])
                 digest = store_digest(path)
-                lb, record = label_episode(settings, path)
+                lb, record = label_episode(settings, task, path)
             except Exception as exc:  # noqa: BLE001 - any per-episode failure is named, then raised or skipped
                 line = episode_fault_line(name, exc)
                 if not settings.skip_bad_episodes:
@@ -174,7 +176,7 @@ def episode_labels_asset(task: str) -> dg.AssetsDefinition:
                 context.log_event(dg.AssetObservation(asset_key=context.asset_key, partition=name, metadata=md))
             else:
                 md["area_events_plot"] = figure_markdown(
-                    plot_area_events(lb, observation_config(settings).events), f"ã_t and events, {name}")
+                    plot_area_events(lb, observation_config(settings, task).events), f"ã_t and events, {name}")
             context.log.info(f"{task}: episode labels {i + 1}/{len(names)} {name}: {lb.n_events} events, "
                              f"{int(lb.tacit_mask.sum())}/{lb.n_frames} supervised frames")
         # one result for every partition of the run: each partition's page shows the run's table (its own

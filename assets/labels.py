@@ -61,7 +61,7 @@ def labels_asset(task: str) -> dg.AssetsDefinition:
               description="TACIT label chain of every episode (§III-A): clouds, tactile points, contact areas, "
                           "events, onset centroids, supervised masks, aligned targets, TACIT-contact targets.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
-        cfg = observation_config(settings)
+        cfg = observation_config(settings, task)
         m = read_raw_manifest(settings, task)
         skip = settings.skip_bad_episodes
         if m["rejected"] and not skip:
@@ -85,7 +85,7 @@ def labels_asset(task: str) -> dg.AssetsDefinition:
                 lb, how = stored_labels(settings, task, Path(p), store_digest(p))
                 if lb is None:  # the single-run path: labelled here, in memory, as its partition would be
                     context.log.info(f"{task}: {name}: {how}: labelling it in this run")
-                    lb, rec = label_episode(settings, Path(p))
+                    lb, rec = label_episode(settings, task, Path(p))
                 else:
                     reused.append(name)
                     rec = read_labels_attrs(settings.layout().episode_labels(task, name))["observation"]

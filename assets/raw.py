@@ -106,13 +106,14 @@ def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
             from tacit_pipeline.sim.cli import generate_dataset
 
             out = settings.sim_raw_dir(task)
-            context.log.info(f"simulating {settings.n_demos} {task} demonstrations into {out}")
+            n = settings.demos(task)
+            context.log.info(f"simulating {n} {task} demonstrations into {out}")
 
             def on_episode(i, n, path, ep):
                 context.log.info(f"{task}: episode {i + 1}/{n} {Path(path).name}: {ep.n_frames} frames, "
                                  f"expert success {ep.attrs.get('success')}")
 
-            paths = generate_dataset(task, out, n=settings.n_demos, seed=settings.sim_seed,
+            paths = generate_dataset(task, out, n=n, seed=settings.sim_seed,
                                      config=sim_config(settings), progress=False, on_episode=on_episode)
             source = "simulator"
         gate = gate_episodes(paths, task)

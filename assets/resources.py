@@ -10,9 +10,26 @@ import dagster as dg
 from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.common.paths import DataLayout
 from tacit_pipeline.common.protocol import PROTOCOL
-from tacit_pipeline.labels.contact import EventConfig
+from tacit_pipeline.labels.contact import task_event_config
 
-TASKS = ("ball", "peg")
+DEFAULT_TASKS = ("ball", "peg")  # the robot-like tasks of `make run` / `make reproduce` (assets/plan.py)
+# the paper's simulation benchmark (§IV "Simulation", Tables IV and V): the same assets as ball and peg, one group
+# each, plus the cross-task benchmark/report; `--plan sim` runs them. Adding a task is one entry here (it needs its
+# sim.tasks placements, success rule and, for Table V, stage metrics).
+BENCHMARK_TASKS = ("fruit", "cube")
+TASKS = DEFAULT_TASKS + BENCHMARK_TASKS  # every task the code location builds a group for
+DEFAULT_N_DEMOS = 10  # demonstrations per task unless n_demos_per_task names it (robot-like scale)
+# the paper's demonstrations per benchmark task (§IV "Simulation": 50 each)
+BENCHMARK_N_DEMOS = {t: 50 for t in BENCHMARK_TASKS}
+DEFAULT_EVAL_TRIALS = 2  # trials per placement and evaluation seed unless eval_trials_per_task names it (paper §IV-D)
+# the paper's sweeps per evaluation seed of the benchmark (§IV "Evaluation protocol": three; with the seeds 0, 1, 42:
+# 225 primary and 144 held-out rollouts per policy for fruit and cube)
+BENCHMARK_EVAL_TRIALS = {t: 3 for t in BENCHMARK_TASKS}
+
+
+def _env_int(name: str) -> int | None:
+    v = os.environ.get(name, "").strip()
+    return int(v) if v else None
 
 
 class TacitSettings(dg.ConfigurableResource):
@@ -24,7 +41,10 @@ class TacitSettings(dg.ConfigurableResource):
     """
 
     root: str = os.environ.get("TACIT_DATA_ROOT", DataLayout.root)
-    n_demos: int = int(os.environ.get("TACIT_N_DEMOS", "10"))
+    # simulated demonstrations per task: n_demos (env TACIT_N_DEMOS) overrides every task; None: the task's
+    # n_demos_per_task entry, else DEFAULT_N_DEMOS (10 for ball and peg, the paper's 50 for fruit and cube)
+    n_demos: int | None = _env_int("TACIT_N_DEMOS")
+    n_demos_per_task: dict[str, int] = dict(BENCHMARK_N_DEMOS)
     sim_seed: int = 0
     camera_width: int = int(os.environ.get("TACIT_CAMERA_WIDTH", "424"))
     camera_height: int = int(os.environ.get("TACIT_CAMERA_HEIGHT", "240"))
@@ -39,8 +59,9 @@ class TacitSettings(dg.ConfigurableResource):
     # task writes its table workspace into the episode attributes; recorded data may too).
     crop_min: list[float] | None = None
     crop_max: list[float] | None = None
-    # cells; SPEC §3: 5 for robot-like data (ours, 20 Hz sim), 20 at paper sim scale
-    theta_on: float = EventConfig.theta_on
+    # θ_on (cells) of the label chain for every task; None: each task's own default
+    # (labels.contact.task_event_config: 5 for ball/peg and recorded data, 20 for fruit/cube; SPEC §3)
+    theta_on: float | None = None
     train_max_steps: int = int(os.environ.get("TACIT_TRAIN_MAX_STEPS", "0"))  # 0: the profile's budget
     train_checkpoint_every: int = int(os.environ.get("TACIT_TRAIN_CHECKPOINT_EVERY", "0"))  # steps; 0: the profile's
     # ignore a checkpoint of other settings and train from step 0
@@ -48,7 +69,12 @@ class TacitSettings(dg.ConfigurableResource):
     observe_every: int = 50  # training steps per context.log line / AssetObservation
     eval_workers: int = int(os.environ.get("TACIT_EVAL_WORKERS", "2"))  # parallel sessions (one core each)
     eval_sessions: int = int(os.environ.get("TACIT_EVAL_SESSIONS", "3"))  # paper: three sessions
-    eval_trials_per_placement: int = int(os.environ.get("TACIT_EVAL_TRIALS", "2"))  # paper: two
+    # sweeps: trials per placement and evaluation seed. eval_trials_per_placement (env TACIT_EVAL_TRIALS) overrides
+    # every task; None: the task's eval_trials_per_task entry (fruit/cube: the paper's 3), else DEFAULT_EVAL_TRIALS (2)
+    eval_trials_per_placement: int | None = _env_int("TACIT_EVAL_TRIALS")
+    eval_trials_per_task: dict[str, int] = dict(BENCHMARK_EVAL_TRIALS)
+    # only the first N placements of each split (0: every placement); for short runs, the report states the design
+    eval_max_placements: int = int(os.environ.get("TACIT_EVAL_PLACEMENTS", "0"))
     eval_horizon_s: float = float(os.environ.get("TACIT_EVAL_HORIZON_S", PROTOCOL.horizon_s))  # paper: 30 s
     reports_dir: str = os.environ.get("TACIT_REPORTS_DIR", "reports")
     # whole demonstrations held out of each policy's training for validation figures (0: the reported
@@ -73,6 +99,26 @@ class TacitSettings(dg.ConfigurableResource):
     curve_trials_per_placement: int = int(os.environ.get("TACIT_CURVE_TRIALS", "2"))
     curve_val_episodes: int = int(os.environ.get("TACIT_CURVE_VAL_EPISODES", "0"))  # demos held out of the curve run
     skip_bad_episodes: bool = False  # True: malformed episodes are skipped and listed by a failing check
+
+    def demos(self, task: str) -> int:
+        """Simulated demonstrations of ``task``: ``n_demos`` when set, else the task's ``n_demos_per_task``
+        entry, else ``DEFAULT_N_DEMOS``."""
+        n = self.n_demos if self.n_demos is not None else self.n_demos_per_task.get(task, DEFAULT_N_DEMOS)
+        if int(n) < 1:
+            raise ValueError(f"task {task}: field n_demos: expected >= 1 demonstrations, got {n}")
+        return int(n)
+
+    def eval_trials(self, task: str) -> int:
+        """Sweeps of ``task``'s rollouts (trials per placement and evaluation seed), as ``demos`` resolves."""
+        n = self.eval_trials_per_placement if self.eval_trials_per_placement is not None else \
+            self.eval_trials_per_task.get(task, DEFAULT_EVAL_TRIALS)
+        if int(n) < 1:
+            raise ValueError(f"task {task}: field eval_trials_per_placement: expected >= 1 sweeps, got {n}")
+        return int(n)
+
+    def task_theta_on(self, task: str) -> float:
+        """θ_on of ``task``'s label chain: the ``theta_on`` override, else the task's default."""
+        return float(self.theta_on) if self.theta_on is not None else float(task_event_config(task).theta_on)
 
     def layout(self) -> DataLayout:
         """Every path of the run (``<root>/<task>/...``)."""
