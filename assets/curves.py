@@ -27,9 +27,12 @@ def curve_dir(settings: TacitSettings, task: str, policy: str) -> Path:
     return settings.layout().curve_dir(task, settings.profile, policy)
 
 
-def curve_rollout_config(settings: TacitSettings) -> RolloutConfig:
-    """The declared trial design of each snapshot (default: 5 placements x 2 trials x 1 session)."""
-    base = RolloutConfig()
+def curve_rollout_config(settings: TacitSettings, task: str) -> RolloutConfig:
+    """The declared trial design of each snapshot (default: every placement of the task (5 for ball and
+    peg) x 2 trials x 1 session)."""
+    from policies.closed_loop import primary_placements
+
+    base = RolloutConfig(placements=primary_placements(task))
     return dataclasses.replace(base, horizon_s=settings.eval_horizon_s,
                                session_seeds=base.session_seeds[: settings.curve_sessions],
                                trials_per_placement=settings.curve_trials_per_placement)
@@ -52,9 +55,9 @@ def curves_asset(task: str) -> dg.AssetsDefinition:
         policy = context.partition_key
         out = curve_dir(settings, task, policy)
         cfg = train_config(settings, settings.curve_val_episodes)  # its budget: learning_curve's largest
-        rc = curve_rollout_config(settings)
+        rc = curve_rollout_config(settings, task)
         cl = ClosedLoopConfig(workers=settings.eval_workers, rollout=rc, sim=sim_config(settings),
-                              observation=observation_config(settings))
+                              observation=observation_config(settings, task))
 
         def on_record(rec: dict) -> None:
             figures = {k: round(float(v), 5) for k, v in rec.items()

@@ -5,7 +5,13 @@ from pathlib import Path
 import dagster as dg
 import pandas as pd
 
-from policies.closed_loop import ClosedLoopConfig, evaluate_checkpoint, example_from_npz, example_to_npz
+from policies.closed_loop import (
+    ClosedLoopConfig,
+    evaluate_checkpoint,
+    example_from_npz,
+    example_to_npz,
+    primary_placements,
+)
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation.report import render_report
 from tacit_pipeline.evaluation.rollout import RolloutConfig, write_parquet_atomic
@@ -16,7 +22,7 @@ from .compute import GPU_POOL, GPU_STEP_TAGS
 from .labels import coverage_config, labels_path, observation_config
 from .plots import png_markdown
 from .raw import sim_config
-from .resources import TASKS, TacitSettings
+from .resources import BENCHMARK_TASKS, TASKS, TacitSettings
 from .training import POLICY_PARTITIONS, checkpoint_dir, partition_policy_seed
 
 SPLITS = {"rollouts": "primary", "heldout_rollouts": "heldout"}
@@ -26,11 +32,14 @@ def rollout_path(settings: TacitSettings, task: str, split: str, policy: str, se
     return settings.layout().rollout(task, settings.profile, split, policy, seed)
 
 
-def rollout_config(settings: TacitSettings) -> RolloutConfig:
-    base = RolloutConfig()
+def rollout_config(settings: TacitSettings, task: str) -> RolloutConfig:
+    """The trial design of ``task``: every primary placement of the task (5 regions; 25 joint configurations
+    of fruit and cube), ``settings.eval_trials(task)`` sweeps per evaluation seed, the first ``eval_sessions``
+    of the seeds 0, 1, 42 (the held-out split replaces the placements by the task's held-out cases)."""
+    base = RolloutConfig(placements=primary_placements(task))
     return dataclasses.replace(base, horizon_s=settings.eval_horizon_s,
                                session_seeds=base.session_seeds[: settings.eval_sessions],
-                               trials_per_placement=settings.eval_trials_per_placement)
+                               trials_per_placement=settings.eval_trials(task))
 
 
 def demo_start_metadata(context, settings: TacitSettings, task: str, checkpoint: str) -> dict:
@@ -64,16 +73,21 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
 
     @dg.asset(key=[task, name], deps=[dg.AssetKey([task, "policy"])], group_name=task,
               partitions_def=POLICY_PARTITIONS, kinds={"parquet"}, pool=GPU_POOL, op_tags=GPU_STEP_TAGS,
-              description=f"Closed-loop trials of one checkpoint in the simulator ({split} placements): "
-                          "5 placements x 2 trials x 3 sessions, 30 s, 20 Hz, replanning every 10 actions.")
+              description=f"Closed-loop trials of one checkpoint in the simulator ({split} placements): every "
+                          f"{split} placement of the task (ball/peg: {'4 held-out' if split == 'heldout' else '5'} "
+                          f"cases; fruit/cube: {'16 held-out' if split == 'heldout' else '25 joint'} cases) x "
+                          "settings.eval_trials(task) sweeps x the evaluation seeds 0, 1, 42, 30 s at the "
+                          "task's rate; fruit/cube logs add obj1_* and per-step stage_* columns.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         policy, seed = partition_policy_seed(context)
         ckpt = checkpoint_dir(settings, task, policy, seed) / "checkpoint.pt"
         if not ckpt.exists():
             raise FileNotFoundError(f"task {task}: checkpoint {ckpt} missing: materialise {task}/policy "
                                     f"[{policy}|{seed}] first")
-        cfg = ClosedLoopConfig(split=split, workers=settings.eval_workers, rollout=rollout_config(settings),
-                               sim=sim_config(settings), observation=observation_config(settings))
+        cfg = ClosedLoopConfig(split=split, workers=settings.eval_workers, rollout=rollout_config(settings, task),
+                               sim=sim_config(settings), observation=observation_config(settings, task),
+                               max_placements=settings.eval_max_placements)
+
         def on_trial(info: dict) -> None:
             context.log.info(f"{task}/{policy}/seed{seed} {split}: trial {info['done']}/{info['total']} of session "
                              f"{info['session']} (placement {info['placement']}): reach {info['reach']}, success "
@@ -105,6 +119,22 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
     return _asset
 
 
+def read_rollout_logs(settings: TacitSettings, tasks) -> tuple[pd.DataFrame | None, list[Path]]:
+    """Every rollout log (primary and held-out) of ``tasks`` that exists, concatenated; and the files."""
+    files = [f for t in tasks for f in sorted(settings.layout().rollouts_dir(t, settings.profile).glob("*/*.parquet"))]
+    logs = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True) if files else None
+    return logs, files
+
+
+def report_metadata(res: dict, n_files: int, path: Path) -> dict:
+    md = {"rollout_files": n_files, "report": dg.MetadataValue.md(res["markdown"]),
+          "path": dg.MetadataValue.path(str(path))}
+    for f in res["files"]:
+        if str(f).endswith(".png"):
+            md[Path(f).stem] = png_markdown(Path(f).read_bytes(), Path(f).stem)
+    return md
+
+
 def report_asset(task: str) -> dg.AssetsDefinition:
     @dg.asset(key=[task, "report"], group_name=task, kinds={"markdown"},
               deps=[dg.AssetKey([task, "rollouts"]), dg.AssetKey([task, "heldout_rollouts"]),
@@ -113,8 +143,7 @@ def report_asset(task: str) -> dg.AssetsDefinition:
                           "from whichever rollouts of this task exist (missing cells show as —).")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         base = settings.layout().rollouts_dir(task, settings.profile)
-        files = sorted(base.glob("*/*.parquet"))
-        logs = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True) if files else None
+        logs, files = read_rollout_logs(settings, [task])
         context.log.info(f"{task}: report over {len(files)} rollout files")
         coverage = {task: label_coverage(read_labels_store(labels_path(settings, task)),
                                          coverage_config(settings, task))} \
@@ -128,14 +157,35 @@ def report_asset(task: str) -> dg.AssetsDefinition:
         from .curves import read_curves
 
         res = render_report(logs, coverage, out_dir, attention_example=example, curves=read_curves(settings, task))
-        md = {"rollout_files": len(files), "report": dg.MetadataValue.md(res["markdown"]),
-              "path": dg.MetadataValue.path(str(out_dir / "report.md"))}
-        for f in res["files"]:
-            if str(f).endswith(".png"):
-                md[Path(f).stem] = png_markdown(Path(f).read_bytes(), Path(f).stem)
-        return dg.MaterializeResult(metadata=md)
+        return dg.MaterializeResult(metadata=report_metadata(res, len(files), out_dir / "report.md"))
 
     return _asset
 
 
-EVAL_ASSETS = [rollout_asset(t, n) for t in TASKS for n in SPLITS] + [report_asset(t) for t in TASKS]
+BENCHMARK_GROUP = "benchmark"
+
+
+def benchmark_report_asset(tasks: tuple[str, ...] = BENCHMARK_TASKS) -> dg.AssetsDefinition:
+    """One report over every simulation-benchmark task: Table IV with a row per task and Table V with each
+    task's stage metrics, from whichever rollouts exist ('—' for the rest), and the design each run used."""
+    @dg.asset(key=[BENCHMARK_GROUP, "report"], group_name=BENCHMARK_GROUP, kinds={"markdown"},
+              deps=[dg.AssetKey([t, n]) for t in tasks for n in SPLITS]
+              + [dg.AssetKey([t, "label_coverage"]) for t in tasks],
+              description="The simulation benchmark (§IV 'Simulation'): Table IV (success per evaluation seed "
+                          "0, 1, 42, mean ± SD and pooled counts) and Table V (held-out stage metrics, TACIT minus "
+                          f"each baseline in pp) over {', '.join(tasks)}, with the rollout design read from the "
+                          "trials; missing cells show as —.")
+    def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
+        logs, files = read_rollout_logs(settings, tasks)
+        context.log.info(f"benchmark: report over {len(files)} rollout files of {', '.join(tasks)}")
+        coverage = {t: label_coverage(read_labels_store(labels_path(settings, t)), coverage_config(settings, t))
+                    for t in tasks if labels_path(settings, t).exists()} or None
+        out_dir = Path(settings.reports_dir) / BENCHMARK_GROUP
+        res = render_report(logs, coverage, out_dir)
+        return dg.MaterializeResult(metadata=report_metadata(res, len(files), out_dir / "report.md"))
+
+    return _asset
+
+
+EVAL_ASSETS = ([rollout_asset(t, n) for t in TASKS for n in SPLITS] + [report_asset(t) for t in TASKS]
+               + [benchmark_report_asset()])

@@ -33,6 +33,7 @@ class ClosedLoopConfig:
     # checkpoint's is refused.
     observation: object = None
     extra_meta: dict = field(default_factory=dict)
+    max_placements: int = 0  # only the first N placements of the split (0: all of them; a short run's design)
 
 
 class HeldoutEnv:
@@ -50,16 +51,36 @@ class HeldoutEnv:
         return getattr(self._env, name)
 
 
+def primary_placements(task: str) -> tuple[int, ...]:
+    """Every demonstrated placement index of ``task``: the five regions of ball and peg, the 25 joint
+    configurations of fruit and cube (``sim.tasks.PLACEMENTS``)."""
+    from tacit_pipeline.sim.tasks import PLACEMENTS, check_task
+
+    check_task(task)
+    return tuple(range(len(PLACEMENTS[task])))
+
+
 def _configs(task: str, cfg: ClosedLoopConfig):
     from tacit_pipeline.evaluation.rollout import RolloutConfig
     from tacit_pipeline.labels.observation import ObservationConfig
+    from tacit_pipeline.sim.config import SimConfig
     from tacit_pipeline.sim.tasks import HELDOUT
 
-    rc = cfg.rollout or RolloutConfig()
+    rc = cfg.rollout or RolloutConfig(placements=primary_placements(task))
+    rc = dataclasses.replace(rc, fps=(cfg.sim or SimConfig()).for_task(task).fps)  # the task's control rate
     if cfg.split == "heldout":
         rc = dataclasses.replace(rc, placements=tuple(range(len(HELDOUT[task]))))
-    elif cfg.split != "primary":
+    elif cfg.split == "primary":
+        n = len(primary_placements(task))
+        bad = [p for p in rc.placements if not 0 <= int(p) < n]
+        if bad:
+            raise ValueError(f"closed loop {task}: field 'placements': expected indices 0..{n - 1}, got {bad}")
+    else:
         raise ValueError(f"closed loop {task}: field 'split': expected 'primary' or 'heldout', got {cfg.split!r}")
+    if cfg.max_placements < 0:
+        raise ValueError(f"closed loop {task}: field 'max_placements': expected >= 0, got {cfg.max_placements}")
+    if cfg.max_placements:
+        rc = dataclasses.replace(rc, placements=tuple(rc.placements)[: cfg.max_placements])
     return rc, cfg.observation or ObservationConfig()
 
 

@@ -25,11 +25,17 @@ use a window (reach, fingertip distance in the first 12 s) then see the frames u
 point, which already contain the arrival.
 
 Logged per frame, nothing from the policy's future: the trial keys, ``step``, ``time``,
-palm origin, object position, the three sensed fingertip centres, ``tactile_now`` (any
+palm origin, object position (object 0: ``obj_x/y/z``; a second object of a two-object task: ``obj1_x/y/z``),
+the three sensed fingertip centres, ``tactile_now`` (any
 valid taxel depth below the activation depth in this frame), ``tactile_active`` (activation seen in this
 frame or before, as INTERFACES.md defines it), ``replan`` (the policy was called on this
 frame), attention centroid/peak of arm 0 on replanning frames (NaN elsewhere and for
-policies without attention), the trial-level ``success`` and the trial's ``horizon_s``.
+policies without attention), the trial-level ``success`` and the trial's ``horizon_s``. For a task with
+stage metrics (``sim.tasks.stage_metrics``: fruit, cube) one bool column ``stage_<name>`` per stage: the
+stage reached by that step, i.e. ``stage_metrics`` over the objects' trajectory from the reset frame up to
+the step (computed once the trial ends, from the logged object poses; a log with a stage column for a
+task ball or peg never has them). Success is the env's own rule (``env.success()``: the task's endpoint
+held while quasi-static).
 """
 from __future__ import annotations
 
@@ -137,6 +143,44 @@ def _frame_row(frame: dict, obj: np.ndarray, config: RolloutConfig) -> dict:
     return row
 
 
+def _object_poses(env) -> np.ndarray | None:
+    """(K, 7) truth poses of the env's movable objects, or None for an env without ``object_poses``."""
+    fn = getattr(env, "object_poses", None)
+    return np.asarray(fn(), dtype=np.float64).reshape(-1, 7) if callable(fn) else None
+
+
+def _has_stages(env) -> bool:
+    from tacit_pipeline.sim.tasks import PAIR_TASKS
+
+    return getattr(env, "task", None) in PAIR_TASKS and callable(getattr(env, "object_poses", None))
+
+
+def stage_columns(task: str, objects: np.ndarray, task_config) -> dict[str, np.ndarray]:
+    """Per-step ``stage_<name>`` flags (T,) of a trajectory ``objects`` (T, K, 7): True from the first
+    step ``t`` where ``sim.tasks.stage_metrics(task, objects[: t + 1], task_config)[name]`` holds. The
+    stage metrics are "reached at some frame" measures (a longer prefix never un-reaches one), so the first
+    step is found by bisection over prefixes (O(T log T), not a metric call per step)."""
+    from tacit_pipeline.sim.tasks import stage_metrics
+
+    o = np.asarray(objects, dtype=np.float64)
+    T = o.shape[0]
+    final = stage_metrics(task, o, task_config)
+    out = {}
+    for name, reached in final.items():
+        col = np.zeros(T, dtype=bool)
+        if reached:
+            lo, hi = 0, T - 1  # the first prefix end where the stage holds lies in [lo, hi]
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if stage_metrics(task, o[: mid + 1], task_config)[name]:
+                    hi = mid
+                else:
+                    lo = mid + 1
+            col[lo:] = True
+        out[f"stage_{name}"] = col
+    return out
+
+
 def _attention(out: dict) -> dict:
     row = {}
     for key, name in (("attention_centroid", "centroid"), ("attention_peak", "peak")):
@@ -177,6 +221,7 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
         policy.reset()
 
     rows: list[dict] = []
+    poses: list[np.ndarray] = []  # per logged frame, (K, 7) object poses (two-object tasks' obj1_* and stages)
     seen = False
     success = False
     with torch.random.fork_rng(devices=[]), torch.inference_mode():
@@ -187,6 +232,11 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
         used = 0
         for step in range(config.n_steps + 1):
             row = _frame_row(frame, np.asarray(env.object_position(), dtype=np.float64), config)
+            pose = _object_poses(env)
+            if pose is not None:
+                poses.append(pose)
+                if len(pose) > 1:
+                    row.update({f"obj1_{a}": pose[1, i] for i, a in enumerate(AXES)})
             now = tactile_now(frame, config)
             seen = seen or now
             row.update(step=step, tactile_now=now, tactile_active=seen)
@@ -213,6 +263,9 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
             success = success or bool(env.success())
 
     df = pd.DataFrame(rows)
+    if _has_stages(env):
+        for name, col in stage_columns(env.task, np.stack(poses), env.config.task).items():
+            df[name] = col
     for k, v in meta.items():
         df[k] = v
     df["placement"] = placement
