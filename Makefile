@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 export DAGSTER_HOME ?= $(CURDIR)/.dagster_home
 export MPLBACKEND := Agg
 
-.PHONY: env lock run lint test bench validate dev reproduce curves clean postgres-server
+.PHONY: env lock run lint test bench validate dev reproduce curves sim clean postgres-server
 
 env: $(STAMP)
 
@@ -51,6 +51,10 @@ reproduce: env $(DAGSTER_HOME)/dagster.yaml
 # learning curves of A1, A2, TACIT and the oracle on ball (issue 8; see README for its time)
 curves: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan curves
+
+# the simulation benchmark: fruit and cube, A1, A2 and TACIT at seed 1, Tables IV and V (see README for its time)
+sim: env $(DAGSTER_HOME)/dagster.yaml
+	$(BIN)/python -m assets.run_all --plan sim
 
 lint: env
 	$(BIN)/ruff check .

@@ -1,4 +1,5 @@
-"""Which selections `make run` (default) and `make reproduce` (the full study) materialise.
+"""Which selections `make run` (default), `make reproduce` (the full study), `make curves` and `make sim`
+(the simulation benchmark, Tables IV and V) materialise.
 
 A plan is a list of stages; a stage is a list of steps that may run side by side (one
 core each); a step is one `dagster asset materialize -m assets.definitions --select SEL
@@ -11,23 +12,37 @@ from __future__ import annotations
 
 from policies.config import POLICY_NAMES
 
-from .resources import TASKS
+from .resources import BENCHMARK_TASKS, DEFAULT_TASKS
 from .training import SEEDS
 
 DEFAULT_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit")  # seed 1 of A1, A2 and TACIT on ball (issue #4)
 CURVE_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit", "tacit_oracle")  # learning curves on ball (issue #8)
-PLANS = ("default", "reproduce", "curves")
+SIM_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit")  # Table IV / V columns: A1, A2, TACIT, training seed 1
+PLANS = ("default", "reproduce", "curves", "sim")
 ALL_EPISODES = "<every episode>"
 
 Step = tuple[str, "str | None"]
 
 
-def stages(name: str = "default") -> list[list[Step]]:
-    out: list[list[Step]] = [
-        [(f"{t}/raw_demonstrations", None) for t in TASKS],
-        [(f"{t}/episode_labels", ALL_EPISODES) for t in TASKS],  # one single-run backfill per task
-        [(",".join(f"{t}/{a}" for a in ("labels", "label_coverage", "training_set")), None) for t in TASKS],
+def data_stages(tasks: tuple[str, ...]) -> list[list[Step]]:
+    """Raw demonstrations, every episode partition (one backfill run per task), labels / coverage / set."""
+    return [
+        [(f"{t}/raw_demonstrations", None) for t in tasks],
+        [(f"{t}/episode_labels", ALL_EPISODES) for t in tasks],  # one single-run backfill per task
+        [(",".join(f"{t}/{a}" for a in ("labels", "label_coverage", "training_set")), None) for t in tasks],
     ]
+
+
+def stages(name: str = "default") -> list[list[Step]]:
+    if name not in PLANS:
+        raise ValueError(f"plan {name!r}: expected one of {PLANS}")
+    if name == "sim":  # the simulation benchmark: fruit and cube (BENCHMARK_TASKS), A1, A2, TACIT at seed 1
+        out = data_stages(BENCHMARK_TASKS)
+        out.append([(f"{t}/policy,{t}/rollouts,{t}/heldout_rollouts", f"{p}|1")
+                    for t in BENCHMARK_TASKS for p in SIM_POLICIES])
+        out.append([("benchmark/report", None)])
+        return out
+    out = data_stages(DEFAULT_TASKS)
     if name == "default":
         out.append([("ball/policy,ball/rollouts", f"{p}|1") for p in DEFAULT_POLICIES])
         out.append([("ball/report", None)])
@@ -36,8 +51,6 @@ def stages(name: str = "default") -> list[list[Step]]:
         out.append([("ball/report", None)])
     elif name == "reproduce":
         out.append([(f"{t}/policy,{t}/rollouts,{t}/heldout_rollouts", f"{p}|{s}")
-                    for t in TASKS for p in POLICY_NAMES for s in SEEDS])
-        out.append([(f"{t}/report", None) for t in TASKS])
-    else:
-        raise ValueError(f"plan {name!r}: expected one of {PLANS}")
+                    for t in DEFAULT_TASKS for p in POLICY_NAMES for s in SEEDS])
+        out.append([(f"{t}/report", None) for t in DEFAULT_TASKS])
     return out

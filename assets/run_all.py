@@ -80,7 +80,9 @@ def run_stage(steps, jobs: int, logdir: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--list", action="store_true", help="print the plan and exit")
-    ap.add_argument("--plan", default="default", choices=["default", "reproduce", "curves"])
+    from .plan import PLANS
+
+    ap.add_argument("--plan", default="default", choices=PLANS)
     ap.add_argument("--jobs", type=int, default=int(os.environ.get("TACIT_JOBS", "3")),
                     help="steps side by side (3 keeps both cores busy while three policies train)")
     args = ap.parse_args(argv)

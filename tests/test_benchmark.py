@@ -1,0 +1,138 @@
+"""The simulation benchmark (issue 9 items 4-5): a fruit group end to end on tiny data, in process:
+raw (2 simulated demonstrations, small camera) -> every episode partition -> labels (θ_on 20, the task's
+default, in the observation record) -> a 4-step TACIT training -> one primary and one held-out
+closed-loop trial with obj1_* and stage_* columns -> the cross-task benchmark report with Table IV's
+fruit cell filled."""
+from __future__ import annotations
+
+import dagster as dg
+import numpy as np
+import pandas as pd
+import pytest
+
+from assets.definitions import defs
+from assets.episodes import EPISODE_PARTITIONS, observation_config, registered_episodes
+from assets.plan import ALL_EPISODES, stages
+from assets.resources import BENCHMARK_TASKS, DEFAULT_TASKS, TASKS, TacitSettings
+from tacit_pipeline.labels.training_set import read_observation_record
+from tacit_pipeline.sim.tasks import stage_metrics
+
+TASK = "fruit"
+
+
+def _settings(base) -> TacitSettings:
+    return TacitSettings(root=str(base / "data"), reports_dir=str(base / "reports"), n_demos=2,
+                         camera_width=128, camera_height=72, expert_replay=False, train_max_steps=4,
+                         eval_sessions=1, eval_trials_per_placement=1, eval_max_placements=1, eval_horizon_s=1.0,
+                         eval_workers=1, demo_start_episodes=0)
+
+
+def _defs(settings) -> dg.Definitions:
+    key = lambda *a: dg.AssetKey([TASK, *a])  # noqa: E731
+    jobs = [dg.define_asset_job("raw", selection=[key("raw_demonstrations")]),
+            dg.define_asset_job("episodes", selection=[key("episode_labels")], partitions_def=EPISODE_PARTITIONS[TASK]),
+            dg.define_asset_job("aggregates", selection=[key(a) for a in ("labels", "label_coverage", "training_set")]),
+            dg.define_asset_job("policy", selection=[key("policy"), key("rollouts"), key("heldout_rollouts")]),
+            dg.define_asset_job("report", selection=[dg.AssetKey(["benchmark", "report"])])]
+    return dg.Definitions(assets=defs.assets, asset_checks=defs.asset_checks, sensors=defs.sensors, jobs=jobs,
+                          resources={"settings": settings})
+
+
+def _run(d, job, instance, **kw):
+    result = d.resolve_job_def(job).execute_in_process(instance=instance, **kw)
+    assert result.success
+    return result
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    base = tmp_path_factory.mktemp("bench")
+    settings = _settings(base)
+    d = _defs(settings)
+    with dg.instance_for_test() as instance:
+        _run(d, "raw", instance)
+        keys = registered_episodes(instance, TASK)
+        assert len(keys) == 2
+        _run(d, "episodes", instance, tags={"dagster/asset_partition_range_start": keys[0],
+                                            "dagster/asset_partition_range_end": keys[-1]})
+        _run(d, "aggregates", instance)
+        _run(d, "policy", instance, partition_key="tacit|1")
+        report = _run(d, "report", instance)
+    return settings, report
+
+
+def test_benchmark_tasks_are_groups_with_the_assets_of_ball():
+    keys = {"/".join(k.path) for k in defs.resolve_asset_graph().get_all_asset_keys()}
+    per_task = {k.split("/", 1)[1] for k in keys if k.startswith("ball/")}
+    assert set(TASKS) == set(DEFAULT_TASKS) | set(BENCHMARK_TASKS)
+    for task in BENCHMARK_TASKS:
+        assert {f"{task}/{a}" for a in per_task} <= keys
+        assert f"{task}_new_recorded_episodes" in {s.name for s in defs.sensors}
+    assert "benchmark/report" in keys
+
+
+def test_per_task_defaults():
+    s = TacitSettings(n_demos=None, eval_trials_per_placement=None)
+    assert (s.demos("ball"), s.demos("fruit"), s.demos("cube")) == (10, 50, 50)
+    assert (s.eval_trials("peg"), s.eval_trials("cube")) == (2, 3)
+    assert (s.task_theta_on("ball"), s.task_theta_on("fruit")) == (5.0, 20.0)
+    assert TacitSettings(theta_on=7).task_theta_on("cube") == 7.0
+    assert observation_config(s, "cube").events.theta_on == 20
+    with pytest.raises(ValueError, match="task cube: field n_demos"):
+        TacitSettings(n_demos=0).demos("cube")
+
+
+def test_sim_plan_trains_a1_a2_tacit_on_fruit_and_cube():
+    plan = stages("sim")
+    assert plan[1] == [(f"{t}/episode_labels", ALL_EPISODES) for t in BENCHMARK_TASKS]
+    assert [p for _, p in plan[3]] == ["a1_dp3|1", "a2_vt_fusion|1", "tacit|1"] * len(BENCHMARK_TASKS)
+    assert plan[-1] == [("benchmark/report", None)]
+    assert all(t in DEFAULT_TASKS for stage in stages("default") for sel, _ in stage for t in [sel.split("/")[0]])
+
+
+def test_fruit_labels_carry_theta_on_20(run):
+    settings, _ = run
+    for path in (settings.layout().labels(TASK), settings.layout().training_set(TASK)):
+        assert read_observation_record(path)["config"]["events"]["theta_on"] == 20
+
+
+def test_fruit_trials_log_both_objects_and_stages(run):
+    settings, _ = run
+    for split in ("primary", "heldout"):
+        log = pd.read_parquet(settings.layout().rollout(TASK, settings.profile, split, "tacit", 1))
+        assert {"obj1_x", "obj1_y", "obj1_z", "stage_orange_lifted", "stage_lime_lifted", "eval_seed"} <= set(log)
+        assert log["trial"].nunique() == 1 and set(log["eval_seed"]) == {0}
+        assert log["time"].diff().dropna().round(6).eq(round(1 / 30, 6)).all()  # the task's 30 Hz
+        objects = np.stack([log[[f"{o}_{a}" for a in "xyz"]].to_numpy() for o in ("obj", "obj1")], axis=1)
+        assert not np.allclose(objects[:, 0], objects[:, 1])
+        for name in ("orange_lifted", "lime_lifted"):  # "reached by step t": never un-reached
+            assert np.all(np.diff(log[f"stage_{name}"].to_numpy().astype(int)) >= 0)
+
+
+def test_benchmark_report_fills_table_iv_for_fruit(run):
+    settings, report = run
+    table = pd.read_csv(f"{settings.reports_dir}/benchmark/table4_sim_success.csv", index_col=0)
+    fruit = table.loc[table.index.str.lower().str.startswith("fruit")].iloc[0]
+    assert fruit["TACIT"] != "—" and "(" in fruit["TACIT"] and fruit["A1 DP3"] == "—", fruit.to_dict()
+    cube = table.loc[table.index.str.lower().str.startswith("cube")].iloc[0]
+    assert (cube == "—").all()
+    md = open(f"{settings.reports_dir}/benchmark/report.md").read()
+    assert "fruit primary, TACIT: 1 rollouts = 1 evaluation seeds" in md
+    t5 = pd.read_csv(f"{settings.reports_dir}/benchmark/table5_sim_heldout.csv", index_col=0)
+    assert t5.loc[[i for i in t5.index if "orange" in i.lower()][0], "TACIT"] != "—"
+
+
+def test_stage_columns_match_stage_metrics_of_each_prefix():
+    from tacit_pipeline.evaluation.rollout import stage_columns
+    from tacit_pipeline.sim.config import TaskConfig
+
+    cfg = TaskConfig()
+    T = 12
+    o = np.zeros((T, 2, 7))
+    o[:, :, 3] = 1.0
+    o[:, 0, 2], o[:, 1, 2] = 0.04, 0.03
+    o[7:, 0, 2] += 0.2  # the orange rises at step 7, the lime never
+    cols = stage_columns(TASK, o, cfg)
+    for t in range(T):
+        ref = stage_metrics(TASK, o[: t + 1], cfg)
+        assert {k: bool(v[t]) for k, v in cols.items()} == {f"stage_{k}": v for k, v in ref.items()}
