@@ -136,3 +136,26 @@ def test_stage_columns_match_stage_metrics_of_each_prefix():
     for t in range(T):
         ref = stage_metrics(TASK, o[: t + 1], cfg)
         assert {k: bool(v[t]) for k, v in cols.items()} == {f"stage_{k}": v for k, v in ref.items()}
+
+
+def test_cube_trial_logs_its_stages_and_ball_logs_none():
+    from tacit_pipeline.evaluation.rollout import RolloutConfig, run_trial
+    from tacit_pipeline.sim.env import SimEnv
+    from tacit_pipeline.sim.replay import small_camera
+
+    class Hold:  # holds the observed joint state: nothing moves, no stage is reached
+        n_action_steps = 4
+
+        def __call__(self, obs):
+            return {"action": obs["state"][:, None].repeat(1, 8, 1)}
+
+    logs = {}
+    for task in ("cube", "ball"):
+        env = SimEnv(task, small_camera())
+        rc = RolloutConfig(horizon_s=0.3, fps=env.fps)
+        logs[task] = run_trial(env, Hold(), lambda frame, calib: {"state": frame["robot/state"]}, 3, 7,
+                               {"task": task, "policy": "hold", "seed": 1}, rc)
+    cube = logs["cube"]
+    assert {"obj1_x", "stage_cube1_lift_or_stack", "stage_cube1_stack", "stage_cube2_lift_or_stack"} <= set(cube)
+    assert not cube.filter(like="stage_").to_numpy().any() and len(cube) == 10  # 0.3 s at 30 Hz, and the reset
+    assert not [c for c in logs["ball"] if c.startswith(("obj1_", "stage_"))]

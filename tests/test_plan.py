@@ -13,7 +13,7 @@ def _keys() -> set[str]:
     return {"/".join(k.path) for k in defs.resolve_asset_graph().get_all_asset_keys()}
 
 
-@pytest.mark.parametrize("plan", ["default", "reproduce", "curves"])
+@pytest.mark.parametrize("plan", ["default", "reproduce", "curves", "sim"])
 def test_plan_selects_existing_assets_and_partitions(plan):
     keys = _keys()
     partitions = set(POLICY_PARTITIONS.get_partition_keys()) | set(CURVE_POLICIES.get_partition_keys())
