@@ -36,7 +36,7 @@ def data_stages(tasks: tuple[str, ...]) -> list[list[Step]]:
 def stages(name: str = "default") -> list[list[Step]]:
     if name not in PLANS:
         raise ValueError(f"plan {name!r}: expected one of {PLANS}")
-    if name == "sim":  # the simulation benchmark: fruit and cube (BENCHMARK_TASKS), A1, A2, TACIT at seed 1
+    if name == "sim":  # the simulation benchmark (BENCHMARK_TASKS), A1, A2, TACIT at seed 1
         out = data_stages(BENCHMARK_TASKS)
         out.append([(f"{t}/policy,{t}/rollouts,{t}/heldout_rollouts", f"{p}|1")
                     for t in BENCHMARK_TASKS for p in SIM_POLICIES])

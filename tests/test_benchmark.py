@@ -82,7 +82,7 @@ def test_per_task_defaults():
         TacitSettings(n_demos=0).demos("cube")
 
 
-def test_sim_plan_trains_a1_a2_tacit_on_fruit_and_cube():
+def test_sim_plan_trains_a1_a2_tacit_on_every_benchmark_task():
     plan = stages("sim")
     assert plan[1] == [(f"{t}/episode_labels", ALL_EPISODES) for t in BENCHMARK_TASKS]
     assert [p for _, p in plan[3]] == ["a1_dp3|1", "a2_vt_fusion|1", "tacit|1"] * len(BENCHMARK_TASKS)
