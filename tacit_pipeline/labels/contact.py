@@ -62,8 +62,9 @@ PAPER_SIM_THETA_ON = 20.0  # cells, Paper §III-A (simulation)
 #   * peg_grid is the paper's simulated peg task, so it takes the paper's 20 although its settled in-hand patch is
 #     the peg's (median 15 cells over the contact frames of 10 demonstrations): its events open on the close's
 #     squeeze peak (about 30 cells); measured coverage and onset accuracy in the README's simulation-task section.
-# the paper's simulation tasks (fruit, cube, peg_grid) take the paper's simulation value
-TASK_THETA_ON: dict[str, float] = {t: PAPER_SIM_THETA_ON for t in ("fruit", "cube", "peg_grid")}
+#   * handover (Paper §IV "Simulation", the bimanual task) is a paper simulation task: its 20 for both hands.
+# the paper's simulation tasks (fruit, cube, peg_grid, handover) take the paper's simulation value
+TASK_THETA_ON: dict[str, float] = {t: PAPER_SIM_THETA_ON for t in ("fruit", "cube", "peg_grid", "handover")}
 
 
 def task_event_config(task: str, base: EventConfig | None = None) -> EventConfig:

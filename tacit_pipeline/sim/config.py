@@ -4,6 +4,9 @@
 paper fixes are the paper's (20 Hz control as on the robot, 30 s horizon, success held
 for 10 consecutive steps while quasi-static); the rest are our defaults.
 
+Bimanual handover (Paper §IV "Simulation", issue 9): its own camera (``handover_camera``, the
+eye and target above) and the same 30 Hz as the paper's other simulation tasks.
+
 Control rate per task (issue 9 item 2): ball and peg run at the robot's 20 Hz
 (``timestep`` x ``substeps``); the paper's simulation tasks fruit, cube and peg_grid run at
 the paper's 30 Hz (§IV-C "IsaacLab runs at 30 Hz"), owned by ``SimConfig.task_rates``.
@@ -23,6 +26,10 @@ from tacit_pipeline.sim.tactile import TactileConfig
 # front camera framing the workspace (objects, basket / fixture) at about 0.75 m, as a table-mounted D455
 CAMERA_EYE = (0.98, 0.05, 0.52)
 CAMERA_TARGET = (0.47, -0.12, 0.04)
+# handover (Paper §IV "Simulation": "its own two-arm camera configuration"): the front camera above would sit in
+# arm 1's base, so the two-arm scene is seen from the table's -y side, framing both hands, the jug and the baskets
+HANDOVER_CAMERA_EYE = (0.55, -0.85, 0.62)
+HANDOVER_CAMERA_TARGET = (0.55, 0.0, 0.08)
 
 
 @dataclass(frozen=True)
@@ -102,6 +109,30 @@ class TaskConfig:
     stack_z_tolerance: float = 0.008  # ... and the upper centre one cube edge above the lower one, within this
     stack_tilt_tolerance: float = 0.2  # ... with the upper cube's z axis within this angle (rad) of vertical
     cube_lift_height: float = 0.08  # stage "lift": cube raised by over 8 cm (Paper §IV-D)
+    # bimanual handover (Paper §IV "Simulation": "two arms with two hands; five jug and two basket positions"):
+    # arm 0 at the world origin facing +x, arm 1 across the table at this base xy facing -x (yaw pi), so the
+    # table's long axis x runs between the two bases and each base is 0.55 m from the table centre
+    handover_arm1_base_xy: tuple[float, float] = (1.1, 0.0)
+    handover_arm1_base_yaw: float = 3.141592653589793
+    # the jug (ours; the paper names no shape): an upright cylinder body (radius, half-height) with a box handle
+    # on its +x side (toward arm 1): half-size (along x, y, z), centre offset from the body axis along x
+    jug_radius: float = 0.03
+    jug_half_height: float = 0.06
+    jug_handle_half: tuple[float, float, float] = (0.02, 0.01, 0.03)
+    jug_handle_offset: float = 0.05
+    jug_mass: float = 0.08
+    jug_friction: tuple[float, float, float] = (1.2, 0.01, 0.0005)
+    # five jug positions on arm 0's side (corners and centre of 2 * half about the centre) ...
+    jug_support_center: tuple[float, float] = (0.40, 0.10)
+    jug_support_half: tuple[float, float] = (0.04, 0.06)
+    # ... and two basket positions on arm 1's side: 5 x 2 = 10 configurations (placement i: jug i // 2, basket i % 2)
+    handover_basket_centers: tuple[tuple[float, float], ...] = ((0.74, -0.14), (0.74, 0.12))
+    handover_basket_inner_half: tuple[float, float] = (0.07, 0.07)
+    # "confirmed transfer" (Paper §IV "Simulation", ours in detail): hand 1 touches the jug, hand 0 does not, and
+    # the jug's lowest point is over this height above the table, for ``transfer_hold_steps`` consecutive steps
+    transfer_clearance: float = 0.03
+    transfer_hold_steps: int = 10
+    jug_lift_height: float = 0.05  # stage "jug lifted": the jug centre this far above its first-frame height
     quasi_static_speed: float = 0.03  # object speed (m/s) below which a step counts as quasi-static
     success_hold_steps: int = 10  # consecutive control steps the criterion must hold
 
@@ -196,7 +227,8 @@ class SimConfig:
     noise: bool = True  # camera depth noise and tactile dropout
     # per-task control rate; a task listed here runs at its own rate (replacing timestep / substeps above)
     task_rates: dict[str, TaskRate] = field(default_factory=lambda: {"fruit": PAPER_SIM_RATE, "cube": PAPER_SIM_RATE,
-                                                                     "peg_grid": PAPER_SIM_RATE})
+                                                                     "peg_grid": PAPER_SIM_RATE,
+                                                                     "handover": PAPER_SIM_RATE})
     robot: RobotConfig = field(default_factory=RobotConfig)
     camera: CameraConfig = field(default_factory=lambda: CameraConfig(eye=CAMERA_EYE, target=CAMERA_TARGET))
     tactile: TactileConfig = field(default_factory=TactileConfig)
@@ -208,10 +240,16 @@ class SimConfig:
         # rounded so a rate such as 30 Hz reads 30.0, not 1/(dt * substeps)'s last-bit residue
         return round(1.0 / (self.timestep * self.substeps), 9)
 
+    # handover's two-arm camera (Paper §IV "Simulation"), replacing ``camera`` for that task
+    handover_camera: CameraConfig = field(default_factory=lambda: CameraConfig(eye=HANDOVER_CAMERA_EYE,
+                                                                               target=HANDOVER_CAMERA_TARGET))
+
     def for_task(self, task: str) -> SimConfig:
         """The config ``task`` runs with: its ``task_rates`` entry's timestep and substeps, if
-        it has one; otherwise this config itself (ball and peg: 20 Hz)."""
+        it has one; otherwise this config itself (ball and peg: 20 Hz). Handover also takes its
+        two-arm camera ``handover_camera``."""
         rate = self.task_rates.get(task)
-        if rate is None:
-            return self
-        return dataclasses.replace(self, timestep=rate.timestep, substeps=rate.substeps)
+        out = self if rate is None else dataclasses.replace(self, timestep=rate.timestep, substeps=rate.substeps)
+        if task == "handover" and out.camera is not out.handover_camera:
+            out = dataclasses.replace(out, camera=out.handover_camera)
+        return out

@@ -12,6 +12,13 @@ held for ``config.substeps`` physics steps (20 Hz control for ball and peg, the 
 peg_grid (Paper §IV-B): ``reset`` moves the fixture's mocap body to the configuration's hole
 xy (with the peg's jitter, the pair translates together); ``receptacle_xy`` reports it and the
 success criterion checks the peg against it.
+
+Handover (Paper §IV "Simulation", two arms): the scene holds two prefixed arms
+(``robot.ARM_PREFIXES``); action and state are 46-D (arm 0's 23, then arm 1's), fingertip
+poses (8, 4, 4), palm poses (2, 4, 4), 6 tactile streams (3 per hand, arm 0's first). ``reset``
+moves the basket's mocap body to the configuration's basket xy (``receptacle_xy``). The live
+success is ``tasks.handover_success`` step by step: a confirmed transfer (``hand_contacts``: hand
+1 touching the jug, hand 0 not, the jug clear of the table) and after it the containment streak.
 """
 from __future__ import annotations
 
@@ -23,11 +30,13 @@ import numpy as np
 from tacit_pipeline.sim.camera import RayCamera
 from tacit_pipeline.sim.config import SimConfig
 from tacit_pipeline.sim.robot import (
-    JOINT_NAMES,
+    ARM_PREFIXES,
     N_JOINTS,
     PAD_SITES,
     SENSED_TIP_SITES,
     TIP_SITES,
+    arm_joint_names,
+    arm_site_names,
     home_q,
     joint_dof_indices,
     joint_qpos_indices,
@@ -35,6 +44,8 @@ from tacit_pipeline.sim.robot import (
 )
 from tacit_pipeline.sim.tactile import TactileSensor
 from tacit_pipeline.sim.tasks import (
+    BASKET_BODY,
+    BIMANUAL_TASKS,
     FIXTURE_BODY,
     GRID_TASKS,
     OBJECT_NAMES,
@@ -46,18 +57,23 @@ from tacit_pipeline.sim.tasks import (
     rest_heights,
     success_streak,
     target_xy,
+    task_arms,
+    transfer_frames,
 )
 
 RESET_CLEARANCE = 1e-4  # m the object starts above its resting height (settles during settle_time)
 
 
-def start_pose(config: SimConfig, rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """The 23-D reset configuration: home with the hand open, each arm joint offset by
-    U(-start_arm_jitter, start_arm_jitter) rad (drawn only when the jitter is on), inside the
-    actuator limits ``lo``/``hi``."""
-    q = home_q(config.robot)
+def start_pose(config: SimConfig, rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray,
+               arms: int = 1) -> np.ndarray:
+    """The (23 * arms)-D reset configuration: home with the hand open, each arm joint offset by
+    U(-start_arm_jitter, start_arm_jitter) rad (drawn only when the jitter is on; arm 0 first),
+    inside the actuator limits ``lo``/``hi``."""
+    q = np.tile(home_q(config.robot), arms)
     if config.start_arm_jitter > 0:
-        q[:7] = np.clip(q[:7] + rng.uniform(-config.start_arm_jitter, config.start_arm_jitter, 7), lo[:7], hi[:7])
+        for a in range(arms):
+            k = slice(a * N_JOINTS, a * N_JOINTS + 7)
+            q[k] = np.clip(q[k] + rng.uniform(-config.start_arm_jitter, config.start_arm_jitter, 7), lo[k], hi[k])
     return q
 
 
@@ -72,25 +88,36 @@ class SimEnv:
         if c.timestep <= 0 or c.substeps < 1:
             raise ValueError(f"sim {task}: field timestep/substeps: expected > 0 and >= 1, got {c.timestep}, "
                              f"{c.substeps}")
+        self.arms = task_arms(task)
+        self.n_action = N_JOINTS * self.arms
         self.model = build_model(task, c)
         self.data = mujoco.MjData(self.model)
         self.camera = RayCamera(self.model, dataclasses.replace(c.camera, noise=c.camera.noise and c.noise))
         tcfg = c.tactile if c.noise else dataclasses.replace(c.tactile, dropout_rate=0.0)
-        self.tactile = TactileSensor(self.model, pad_sites=list(PAD_SITES), tip_sites=list(SENSED_TIP_SITES),
-                                     config=tcfg)
+        self.tactile = TactileSensor(self.model, pad_sites=arm_site_names(PAD_SITES, self.arms),
+                                     tip_sites=arm_site_names(SENSED_TIP_SITES, self.arms), config=tcfg)
         self.object_names = list(OBJECT_NAMES[task])
-        self._qpos = joint_qpos_indices(self.model, JOINT_NAMES)
-        self._dof = joint_dof_indices(self.model, JOINT_NAMES)
+        names = arm_joint_names(self.arms)
+        self._qpos = joint_qpos_indices(self.model, names)
+        self._dof = joint_dof_indices(self.model, names)
         jid = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, f"{n}_free") for n in self.object_names]
         self._obj_qpos = np.array([self.model.jnt_qposadr[j] for j in jid])
         self._obj_dof = np.array([self.model.jnt_dofadr[j] for j in jid])
         sid = lambda n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, n)  # noqa: E731
-        self._tips = [sid(n) for n in TIP_SITES]
-        self._palm = sid("palm")
+        self._tips = [sid(n) for n in arm_site_names(TIP_SITES, self.arms)]
+        self._palms = [sid(n) for n in arm_site_names(["palm"], self.arms)]
+        self._palm = self._palms[0]
         # peg_grid: the fixture's mocap slot; its hole xy is set at every reset
         self._fixture_mocap = (int(self.model.body_mocapid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY,
                                                                              FIXTURE_BODY)])
                                if task in GRID_TASKS else None)
+        # handover: the basket's mocap slot, each hand's geoms and the jug's (for the transfer check)
+        self._basket_mocap = (int(self.model.body_mocapid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY,
+                                                                            BASKET_BODY)])
+                              if task in BIMANUAL_TASKS else None)
+        self._hand_geoms, self._object_geoms = self._contact_geoms() if self.arms == 2 else ([], np.zeros(0, bool))
+        self._transfer_streak = 0
+        self._transferred = False
         self._ctrl_lo = self.model.actuator_ctrlrange[:, 0].copy()
         self._ctrl_hi = self.model.actuator_ctrlrange[:, 1].copy()
         self._rng = np.random.default_rng(0)
@@ -102,6 +129,42 @@ class SimEnv:
     @property
     def fps(self) -> float:
         return self.config.fps
+
+    def _contact_geoms(self) -> tuple[list[np.ndarray], np.ndarray]:
+        """Per arm a boolean geom mask of its hand (every geom under ``{prefix}palm_body``), and the objects' mask."""
+        m = self.model
+        parent = np.asarray(m.body_parentid)
+
+        def under(root: int) -> np.ndarray:
+            inside = np.zeros(m.nbody, bool)
+            for b in range(m.nbody):
+                a = b
+                while a > 0 and a != root:
+                    a = parent[a]
+                inside[b] = a == root
+            return inside[np.asarray(m.geom_bodyid)]
+
+        bid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
+        hands = [under(bid(f"{p}palm_body")) for p in ARM_PREFIXES[:self.arms]]
+        objects = np.zeros(m.ngeom, bool)
+        for n in self.object_names:
+            objects |= under(bid(n))
+        return hands, objects
+
+    def hand_contacts(self) -> np.ndarray:
+        """Two-arm tasks: (arms,) bool, each hand touching a movable object now (MuJoCo contacts)."""
+        out = np.zeros(self.arms, bool)
+        for i in range(self.data.ncon):
+            g1, g2 = self.data.contact[i].geom1, self.data.contact[i].geom2
+            for g, other in ((g1, g2), (g2, g1)):
+                if self._object_geoms[other]:
+                    for a, hand in enumerate(self._hand_geoms):
+                        out[a] |= bool(hand[g])
+        return out
+
+    def transferred(self) -> bool:
+        """Handover: the transfer has been confirmed (``transfer_hold_steps`` steps held by hand 1 alone)."""
+        return self._transferred
 
     # ------------------------------------------------------------------ calibration
     def calibration(self) -> dict:
@@ -130,10 +193,17 @@ class SimEnv:
         return float(max(np.linalg.norm(self.data.qvel[a:a + 3]) for a in self._obj_dof))
 
     def receptacle_xy(self) -> np.ndarray:
-        """(2,) centre of the goal: ``tasks.target_xy``, or (peg_grid) the hole where this reset put the fixture."""
+        """(2,) centre of the goal: ``tasks.target_xy``, or (peg_grid) the hole where this reset put the fixture,
+        (handover) the basket where this reset put it."""
+        if self._basket_mocap is not None:
+            return self.data.mocap_pos[self._basket_mocap, :2].copy()
         if self._fixture_mocap is None:
             return target_xy(self.task, self.config.task)
         return self.data.mocap_pos[self._fixture_mocap, :2].copy()
+
+    def basket_xy(self) -> np.ndarray | None:
+        """Handover: the (2,) basket xy of this reset (recorded in the episode's attrs); other tasks: None."""
+        return None if self._basket_mocap is None else self.receptacle_xy()
 
     def fixture_xy(self) -> np.ndarray | None:
         """peg_grid: the (2,) hole xy of this reset (recorded in the episode's attrs); other tasks: None."""
@@ -142,11 +212,15 @@ class SimEnv:
     def joint_positions(self) -> np.ndarray:
         return self.data.qpos[self._qpos].copy()
 
-    def palm_pose(self) -> np.ndarray:
-        return site_pose(self.data, self._palm)
+    def palm_pose(self, arm: int = 0) -> np.ndarray:
+        return site_pose(self.data, self._palms[arm])
+
+    def palm_poses(self) -> np.ndarray:
+        """(arms, 4, 4) world palm poses, arm 0 first."""
+        return np.stack([site_pose(self.data, s) for s in self._palms])
 
     def fingertip_poses(self) -> np.ndarray:
-        """(4, 4, 4) world poses of the thumb, index, middle, ring fingertip frames."""
+        """(4 * arms, 4, 4) world poses of the thumb, index, middle, ring fingertip frames (arm 0's four first)."""
         return np.stack([site_pose(self.data, s) for s in self._tips])
 
     def success(self) -> bool:
@@ -163,7 +237,7 @@ class SimEnv:
         c = self.config
         rng = np.random.default_rng([int(seed), 0])
         mujoco.mj_resetData(self.model, self.data)
-        q = start_pose(c, np.random.default_rng([int(seed), 4]), self._ctrl_lo, self._ctrl_hi)
+        q = start_pose(c, np.random.default_rng([int(seed), 4]), self._ctrl_lo, self._ctrl_hi, self.arms)
         self.data.qpos[self._qpos] = q
         self.data.ctrl[:] = q
         xy = np.atleast_2d(jittered_xy(self.task, placement, rng, c.task))
@@ -172,6 +246,8 @@ class SimEnv:
             self.data.qpos[a + 3:a + 7] = [1.0, 0.0, 0.0, 0.0]
         if self._fixture_mocap is not None:
             self.data.mocap_pos[self._fixture_mocap] = [xy[1, 0], xy[1, 1], 0.0]
+        if self._basket_mocap is not None:
+            self.data.mocap_pos[self._basket_mocap] = [xy[1, 0], xy[1, 1], 0.0]
         mujoco.mj_forward(self.model, self.data)
         for _ in range(int(round(c.settle_time / c.timestep))):
             mujoco.mj_step(self.model, self.data)
@@ -181,14 +257,16 @@ class SimEnv:
         self._steps = 0
         self._streak = 0
         self._success = False
+        self._transfer_streak = 0
+        self._transferred = False
         self._update_success()
         return self.frame()
 
     def step(self, action) -> dict:
-        """Apply 23 joint position targets for one control step; returns the next frame."""
+        """Apply 23 (two arms: 46) joint position targets for one control step; returns the next frame."""
         a = np.asarray(action, dtype=np.float64)
-        if a.shape != (N_JOINTS,) or not np.all(np.isfinite(a)):
-            raise ValueError(f"sim {self.task}: field action: expected ({N_JOINTS},) finite, got shape {a.shape}")
+        if a.shape != (self.n_action,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"sim {self.task}: field action: expected ({self.n_action},) finite, got shape {a.shape}")
         self.data.ctrl[:] = np.clip(a, self._ctrl_lo, self._ctrl_hi)
         for _ in range(self.config.substeps):
             mujoco.mj_step(self.model, self.data)
@@ -197,11 +275,28 @@ class SimEnv:
         return self.frame()
 
     def _update_success(self) -> None:
+        if self._basket_mocap is not None:
+            self._update_handover()
+            return
         ok = endpoint_ok(self.task, self.object_poses(), self.config.task, self.fixture_xy())
         still = quasi_static(self.object_speed(), self.config.task)
         self._streak = success_streak(self._streak, ok, still)
         if self._streak >= self.config.task.success_hold_steps:
             self._success = True
+
+    def _update_handover(self) -> None:
+        """``tasks.handover_success`` step by step: the transfer streak, then (once confirmed) the containment one."""
+        tc = self.config.task
+        poses = self.object_poses()
+        if not self._transferred:
+            held = bool(transfer_frames(poses[None], self.hand_contacts()[None], tc)[0])
+            self._transfer_streak = self._transfer_streak + 1 if held else 0
+            self._transferred = self._transfer_streak >= tc.transfer_hold_steps
+        if self._transferred:
+            ok = endpoint_ok(self.task, poses, tc, self.basket_xy())
+            self._streak = success_streak(self._streak, ok, quasi_static(self.object_speed(), tc))
+            if self._streak >= tc.success_hold_steps:
+                self._success = True
 
     def frame(self) -> dict:
         """The current per-frame slices of the episode format."""
@@ -215,7 +310,7 @@ class SimEnv:
             "tactile/force": t_force,
             "tactile/valid": t_valid,
             "robot/fingertip_poses": self.fingertip_poses(),
-            "robot/palm_pose": self.palm_pose()[None],
+            "robot/palm_pose": self.palm_pose()[None] if self.arms == 1 else self.palm_poses(),
             "robot/state": self.joint_positions().astype(np.float32),
             "truth/objects": self.object_poses(),
         }

@@ -23,9 +23,17 @@ Frames (sites) the sensors and labels rely on:
 Geom groups: 1 = robot (arm and hand); scenes use 0 static, 2 movable, 3 helpers.
 Collision bits: hand geoms collide with the scene and objects, never with each other;
 arm links do not collide at all (the tasks keep them clear of the scene).
+
+Two arms (Paper §IV "Simulation", the bimanual handover: "two arms with two hands"): the
+same MJCF twice, every body, joint, site, geom and actuator name prefixed (``ARM_PREFIXES``:
+``a0_``, ``a1_``) by ``prefixed``, each base placed by ``arm_xml``'s ``base_pos`` /
+``base_yaw``. The 46-D state / action is arm 0's 23 (``JOINT_NAMES`` order) then arm 1's
+(``arm_joint_names``). The two hands never collide with each other (the same bits as one
+hand's fingers).
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import mujoco
@@ -40,6 +48,30 @@ N_JOINTS = len(JOINT_NAMES)  # 23
 TIP_SITES = ("thumb_tip", "index_tip", "middle_tip", "ring_tip")  # format.FINGERTIPS order
 PAD_SITES = ("thumb_pad", "index_pad", "middle_pad")  # format.SENSED order
 SENSED_TIP_SITES = ("thumb_tip", "index_tip", "middle_tip")
+ARM_PREFIXES = ("a0_", "a1_")  # two-arm scenes: arm 0 then arm 1 (the format's arm order)
+_NAMED = re.compile(r'\b(name|joint)="([^"]*)"')
+
+
+def prefixed(xml: str, prefix: str) -> str:
+    """``xml`` with every ``name="..."`` and ``joint="..."`` reference prefixed (one arm of a
+    two-arm scene); ``prefix`` "" returns ``xml`` unchanged."""
+    if not prefix:
+        return xml
+    return _NAMED.sub(lambda m: f'{m.group(1)}="{prefix}{m.group(2)}"', xml)
+
+
+def arm_joint_names(arms: int = 1) -> tuple[str, ...]:
+    """State / action joint order: ``JOINT_NAMES`` (one arm), or arm 0's 23 then arm 1's, prefixed."""
+    if arms == 1:
+        return JOINT_NAMES
+    return tuple(p + n for p in ARM_PREFIXES[:arms] for n in JOINT_NAMES)
+
+
+def arm_site_names(names, arms: int = 1) -> list[str]:
+    """Site names of every arm in arm order (``TIP_SITES`` -> 4 * arms names, ``PAD_SITES`` -> 3 * arms)."""
+    if arms == 1:
+        return list(names)
+    return [p + n for p in ARM_PREFIXES[:arms] for n in names]
 
 # Franka FR3 modified-DH parameters (a_{i-1}, d_i, alpha_{i-1}) for joints 1..7 and flange.
 FR3_MDH = (
@@ -186,10 +218,13 @@ def hand_xml(cfg: RobotConfig) -> str:
     )
 
 
-def arm_xml(cfg: RobotConfig, with_hand: bool = True) -> str:
-    """Nested bodies link1..link7 + flange of the FR3 chain, base at the world origin."""
+def arm_xml(cfg: RobotConfig, with_hand: bool = True, prefix: str = "", base_pos=None, base_yaw: float = 0.0) -> str:
+    """Nested bodies link1..link7 + flange of the FR3 chain, base at the world origin (or, for one
+    arm of a two-arm scene, at ``base_pos`` turned ``base_yaw`` about world z, names ``prefix``-ed)."""
     rows = list(FR3_MDH) + [FR3_FLANGE]
-    out = ['<body name="link0" gravcomp="1"><geom type="cylinder" size="0.07 0.06" pos="0 0 0.06" '
+    base = "" if base_pos is None else (f' pos="{_f(base_pos)}" quat="{np.cos(base_yaw / 2):.9g} 0 0 '
+                                        f'{np.sin(base_yaw / 2):.9g}"')
+    out = [f'<body name="link0"{base} gravcomp="1"><geom type="cylinder" size="0.07 0.06" pos="0 0 0.06" '
            'contype="0" conaffinity="0" group="1" mass="4" rgba="0.9 0.9 0.9 1"/>']
     close = ["</body>"]
     for i, (a, d, alpha) in enumerate(rows):
@@ -218,11 +253,15 @@ def arm_xml(cfg: RobotConfig, with_hand: bool = True) -> str:
                        f'{geom}/>')
         else:
             out.append(f'<geom type="sphere" size="{cfg.arm_link_radius:.6g}" mass="{cfg.arm_link_mass:.6g}" {geom}/>')
-    return "".join(out) + "".join(reversed(close))
+    return prefixed("".join(out) + "".join(reversed(close)), prefix)
 
 
-def actuators_xml(cfg: RobotConfig) -> str:
-    """One position actuator per joint, in ``JOINT_NAMES`` order (action index = actuator index)."""
+def actuators_xml(cfg: RobotConfig, prefixes: tuple[str, ...] = ("",)) -> str:
+    """One position actuator per joint, in ``JOINT_NAMES`` order (action index = actuator index);
+    for two arms (``prefixes`` = ``ARM_PREFIXES``) arm 0's 23 then arm 1's."""
+    if prefixes != ("",):
+        inner = actuators_xml(cfg)[len("<actuator>"):-len("</actuator>")]
+        return "<actuator>" + "".join(prefixed(inner, p) for p in prefixes) + "</actuator>"
     out = ["<actuator>"]
     for i, name in enumerate(ARM_JOINTS):
         kp, kv, tau = cfg.arm_kp[i], cfg.arm_kv[i], FR3_TORQUE[i]

@@ -23,6 +23,20 @@ seeded jitter translates the pair together (one offset). The fixture is a mocap 
 at reset; the episode records the hole xy in its attribute ``fixture_xy``. Held-out: the
 four grid-cell centres, 50.0 mm from the nearest demonstrated pair (Paper §IV-D).
 
+Handover (Paper §IV "Simulation", the bimanual task: "two arms with two hands; five jug and two
+basket positions"): two arms facing each other across the table (arm 0 at the origin facing +x,
+arm 1 at ``TaskConfig.handover_arm1_base_xy`` facing -x; names prefixed ``a0_`` / ``a1_``,
+``robot.ARM_PREFIXES``), a jug (upright cylinder body with a box handle on its +x side, toward
+arm 1) at five positions on arm 0's side (corners and centre of ``jug_support_half`` about
+``jug_support_center``) and a basket (a mocap body, moved at reset as peg_grid's fixture) at two
+positions on arm 1's side: 10 configurations, placement i = (jug i // 2, basket i % 2), a
+(2, 2) row (jug xy, basket xy); the seeded jitter moves the jug only. Held-out: the jug at the
+four midpoints between the centre and the corners, with either basket (8). Arm 0 grasps the jug
+and brings it to a handover pose, arm 1 takes it, arm 0 lets go, arm 1 places it in the basket.
+Success (``handover_success``): a confirmed transfer (hand 1 touching the jug, hand 0 not, the
+jug clear of the table, ``transfer_hold_steps`` consecutive steps) followed by the jug inside
+the basket for ``success_hold_steps`` steps while quasi-static.
+
 Success (Paper §IV-D, simulation): the endpoint geometry holds for ``success_hold_steps``
 consecutive control steps while the objects are quasi-static (speed below a threshold):
 ball centre inside the basket volume; peg bottom below the fixture top with its centre
@@ -38,18 +52,25 @@ import mujoco
 import numpy as np
 
 from tacit_pipeline.sim.config import SimConfig, TaskConfig
-from tacit_pipeline.sim.robot import actuators_xml, arm_xml
+from tacit_pipeline.sim.robot import ARM_PREFIXES, actuators_xml, arm_xml
 
 SINGLE_TASKS = ("ball", "peg")
 PAIR_TASKS = ("fruit", "cube")  # two movable objects, two grasps per demonstration
 GRID_TASKS = ("peg_grid",)  # one movable object; its fixture moves with it (a (peg, hole) pair per configuration)
 FIXTURE_TASKS = ("peg", "peg_grid")  # a peg inserted into a fixture
-TASKS = SINGLE_TASKS + PAIR_TASKS + GRID_TASKS
+BIMANUAL_TASKS = ("handover",)  # two arms (format arms = 2): the jug passes from hand 0 to hand 1
+TASKS = SINGLE_TASKS + PAIR_TASKS + GRID_TASKS + BIMANUAL_TASKS
 _CENTRE = np.array(TaskConfig().support_center)
 _HALF = np.array(TaskConfig().support_half)  # 12 x 16 cm support
 _CORNERS = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]], float)
 OBJECT_NAMES = {"ball": ["ball"], "peg": ["peg"], "fruit": ["orange", "lime"], "cube": ["cube1", "cube2"],
-                "peg_grid": ["peg"]}
+                "peg_grid": ["peg"], "handover": ["jug"]}
+
+
+def task_arms(task: str) -> int:
+    """Number of arms of a task's robot: 2 for the bimanual handover, 1 otherwise."""
+    check_task(task)
+    return 2 if task in BIMANUAL_TASKS else 1
 
 
 def corner_centre_positions(centre, half) -> np.ndarray:
@@ -134,6 +155,15 @@ def _pair_sets(cfg: TaskConfig) -> dict[str, tuple[np.ndarray, np.ndarray]]:
                                                                                         ("cube", cube))}
 
 
+def handover_placements(cfg: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Handover configurations (10, 2, 2) (jug xy, basket xy), row i = (jug i // 2, basket i % 2), and the
+    held-out ones (8, 2, 2): the jug halfway between the centre and each corner, with either basket."""
+    jugs = corner_centre_positions(cfg.jug_support_center, cfg.jug_support_half)
+    baskets = np.asarray(cfg.handover_basket_centers, float)
+    held = np.asarray(cfg.jug_support_center)[None] + 0.5 * _CORNERS * np.asarray(cfg.jug_support_half)
+    return joint_placements(jugs, baskets), joint_placements(held, baskets)
+
+
 _PAIRS = _pair_sets(TaskConfig())
 # per-object demonstrated positions (K, 5, 2) and held-out positions (K, 4, 2) of the pair tasks
 OBJECT_POSITIONS: dict[str, np.ndarray] = {t: v[0] for t, v in _PAIRS.items()}
@@ -145,11 +175,13 @@ PLACEMENTS: dict[str, np.ndarray] = {
     **{t: corner_centre_positions(_CENTRE, _HALF) for t in SINGLE_TASKS},
     **{t: joint_placements(*OBJECT_POSITIONS[t]) for t in PAIR_TASKS},
     "peg_grid": paired_placements(grid_positions(_CENTRE, _HALF, _TC.peg_grid_shape), _TC),
+    "handover": handover_placements(_TC)[0],
 }
 HELDOUT: dict[str, np.ndarray] = {
     **{t: _CENTRE[None] + 0.5 * _CORNERS * _HALF for t in SINGLE_TASKS},
     **{t: joint_placements(*OBJECT_HELDOUT[t]) for t in PAIR_TASKS},
     "peg_grid": paired_placements(grid_heldout(_CENTRE, _HALF, _TC.peg_grid_shape), _TC),
+    "handover": handover_placements(_TC)[1],
 }
 STATIC = 'group="0" contype="1" conaffinity="3"'
 MOVABLE = 'group="2" contype="1" conaffinity="3"'
@@ -192,6 +224,8 @@ def jittered_xy(task: str, placement, rng: np.random.Generator, cfg: TaskConfig)
     centre = placement_xy(task, placement)
     if task in GRID_TASKS:
         return centre + rng.uniform(-cfg.jitter, cfg.jitter, size=2)[None]
+    if task in BIMANUAL_TASKS:  # the jug moves, the basket stays at its position
+        return centre + np.array([[1.0, 1.0], [0.0, 0.0]]) * rng.uniform(-cfg.jitter, cfg.jitter, size=2)[None]
     return centre + rng.uniform(-cfg.jitter, cfg.jitter, size=centre.shape)
 
 
@@ -201,6 +235,7 @@ def rest_heights(task: str, cfg: TaskConfig) -> np.ndarray:
     return np.asarray({
         "ball": [cfg.ball_radius], "peg": [cfg.peg_half[2]], "peg_grid": [cfg.peg_half[2]],
         "fruit": [cfg.orange_radius, cfg.lime_radius], "cube": [cfg.cube_half, cfg.cube_half],
+        "handover": [cfg.jug_half_height],
     }[task], float)
 
 
@@ -249,6 +284,40 @@ def moving_fixture_xml(cfg: TaskConfig) -> str:
 
 
 
+BASKET_BODY = "basket"  # handover: the mocap body carrying the basket (its position is the basket centre)
+
+
+def handover_basket_xml(cfg: TaskConfig) -> str:
+    """The handover basket: floor and walls on a mocap body at the basket centre (the env moves it to the
+    configuration's basket xy at reset)."""
+    hx, hy = cfg.handover_basket_inner_half
+    t, h = cfg.basket_wall_thickness, cfg.basket_wall_height
+    col = "0.55 0.35 0.2 1"
+    walls = "".join([
+        _box("basket_floor", (0, 0, t / 2), (hx + t, hy + t, t / 2), col),
+        _box("basket_wall_xn", (-hx - t / 2, 0, h / 2), (t / 2, hy + t, h / 2), col),
+        _box("basket_wall_xp", (hx + t / 2, 0, h / 2), (t / 2, hy + t, h / 2), col),
+        _box("basket_wall_yn", (0, -hy - t / 2, h / 2), (hx, t / 2, h / 2), col),
+        _box("basket_wall_yp", (0, hy + t / 2, h / 2), (hx, t / 2, h / 2), col),
+    ])
+    cx, cy = cfg.handover_basket_centers[0]
+    return f'<body name="{BASKET_BODY}" mocap="true" pos="{_f((cx, cy, 0.0))}">{walls}</body>'
+
+
+def jug_xml(cfg: TaskConfig) -> str:
+    """The handover jug (ours; the paper names no shape): an upright cylinder body and a box handle on its +x
+    side, one free body whose origin is the body's centre."""
+    r, h = cfg.jug_radius, cfg.jug_half_height
+    hx, hy, hz = cfg.jug_handle_half
+    fr = _f(cfg.jug_friction)
+    return (f'<body name="jug" pos="0.4 0 {h:.6g}"><freejoint name="jug_free"/>'
+            f'<geom name="jug_geom" type="cylinder" size="{r:.6g} {h:.6g}" mass="{0.8 * cfg.jug_mass:.6g}" '
+            f'condim="4" friction="{fr}" rgba="0.3 0.55 0.8 1" {MOVABLE}/>'
+            f'<geom name="jug_handle" type="box" pos="{cfg.jug_handle_offset:.6g} 0 {h - hz:.6g}" '
+            f'size="{hx:.6g} {hy:.6g} {hz:.6g}" mass="{0.2 * cfg.jug_mass:.6g}" condim="4" friction="{fr}" '
+            f'rgba="0.25 0.45 0.7 1" {MOVABLE}/></body>')
+
+
 def cube_base_xml(cfg: TaskConfig) -> str:
     """The fixed base block the cube tower stands on."""
     cx, cy = cfg.cube_base_center_xy
@@ -281,6 +350,8 @@ def object_xml(task: str, cfg: TaskConfig) -> str:
     if task == "cube":
         return (_cube_body("cube1", cfg.cube_half, cfg.cube_mass, cfg.cube_friction, "0.85 0.2 0.2 1")
                 + _cube_body("cube2", cfg.cube_half, cfg.cube_mass, cfg.cube_friction, "0.2 0.35 0.85 1"))
+    if task == "handover":
+        return jug_xml(cfg)
     hx, hy, hz = cfg.peg_half
     return (f'<body name="peg" pos="0.5 0 {hz:.6g}"><freejoint name="peg_free"/>'
             f'<geom name="peg_geom" type="box" size="{hx:.6g} {hy:.6g} {hz:.6g}" mass="{cfg.peg_mass:.6g}" condim="4" '
@@ -291,7 +362,7 @@ def receptacle_xml(task: str, cfg: TaskConfig) -> str:
     """The static goal of the task: basket (ball, fruit), fixture (peg), base block (cube); peg_grid: the
     fixture on a mocap body."""
     return {"ball": basket_xml, "fruit": basket_xml, "peg": fixture_xml, "cube": cube_base_xml,
-            "peg_grid": moving_fixture_xml}[task](cfg)
+            "peg_grid": moving_fixture_xml, "handover": handover_basket_xml}[task](cfg)
 
 
 def scene_xml(task: str, config: SimConfig) -> str:
@@ -303,12 +374,19 @@ def scene_xml(task: str, config: SimConfig) -> str:
     receptacle = receptacle_xml(task, tc)
     floor = (f'<geom name="floor" type="plane" size="3 3 0.1" pos="0 0 {tc.floor_z:.6g}" '
              f'rgba="0.35 0.35 0.38 1" {STATIC}/>')
+    if task in BIMANUAL_TASKS:  # arm 0 at the origin facing +x, arm 1 across the table facing -x
+        (bx, by), yaw = tc.handover_arm1_base_xy, tc.handover_arm1_base_yaw
+        robot = (arm_xml(config.robot, prefix=ARM_PREFIXES[0], base_pos=(0.0, 0.0, 0.0), base_yaw=0.0)
+                 + arm_xml(config.robot, prefix=ARM_PREFIXES[1], base_pos=(bx, by, 0.0), base_yaw=yaw))
+        actuators = actuators_xml(config.robot, ARM_PREFIXES)
+    else:
+        robot, actuators = arm_xml(config.robot), actuators_xml(config.robot)
     return (
         f'<mujoco model="tacit_{task}"><compiler angle="radian" autolimits="true"/>'
         f'<option timestep="{config.timestep:.17g}" integrator="{config.integrator}" cone="{config.cone}" '
         f'impratio="{config.impratio:.6g}"/>'
-        f'<worldbody>{floor}{table}{receptacle}{object_xml(task, tc)}{arm_xml(config.robot)}</worldbody>'
-        f'{actuators_xml(config.robot)}</mujoco>'
+        f'<worldbody>{floor}{table}{receptacle}{object_xml(task, tc)}{robot}</worldbody>'
+        f'{actuators}</mujoco>'
     )
 
 
@@ -322,7 +400,8 @@ def target_xy(task: str, cfg: TaskConfig) -> np.ndarray:
     ``SimEnv.receptacle_xy``)."""
     check_task(task)
     return np.asarray({"ball": cfg.basket_center_xy, "fruit": cfg.basket_center_xy, "peg": cfg.fixture_center_xy,
-                       "cube": cfg.cube_base_center_xy, "peg_grid": cfg.fixture_center_xy}[task], float)
+                       "cube": cfg.cube_base_center_xy, "peg_grid": cfg.fixture_center_xy,
+                       "handover": cfg.handover_basket_centers[0]}[task], float)
 
 
 def _quat_to_mat(quat: np.ndarray) -> np.ndarray:
@@ -395,12 +474,74 @@ def _fixture_xy(task: str, fixture_xy) -> np.ndarray:
     return xy
 
 
+def jug_bottom_z(pose7: np.ndarray, cfg: TaskConfig) -> float:
+    """Lowest point height of the jug's cylinder body from its (7,) pose (any tilt)."""
+    up = abs(float(_quat_to_mat(np.asarray(pose7, float)[3:])[2, 2]))
+    return float(pose7[2] - cfg.jug_half_height * up - cfg.jug_radius * np.sqrt(max(0.0, 1.0 - up * up)))
+
+
+def jug_in_basket(pose7: np.ndarray, basket_xy, cfg: TaskConfig) -> bool:
+    """Handover containment (Paper §IV "Simulation", "basket containment"): the jug centre inside the basket's
+    inner footprint at ``basket_xy`` and its lowest point below the basket rim (above the floor plane z = 0)."""
+    p = np.asarray(pose7, float)
+    inside = bool(np.all(np.abs(p[:2] - np.asarray(basket_xy, float)) < np.asarray(cfg.handover_basket_inner_half)))
+    return inside and 0.0 < jug_bottom_z(p, cfg) < cfg.basket_wall_height
+
+
+def transfer_frames(objects: np.ndarray, contacts: np.ndarray, cfg: TaskConfig) -> np.ndarray:
+    """Per frame (T,) bool: the jug held by hand 1 alone (hand 1 touching it, hand 0 not) and clear of the
+    table by ``transfer_clearance``. ``objects`` (T, 1, 7), ``contacts`` (T, 2) hand-touches-jug flags."""
+    o, c = np.asarray(objects, float), np.asarray(contacts, bool)
+    if c.ndim != 2 or c.shape != (len(o), 2):
+        raise ValueError(f"sim handover: field contacts: expected ({len(o)}, 2) per-hand jug contact, got {c.shape}")
+    clear = np.array([jug_bottom_z(p, cfg) > cfg.transfer_clearance for p in o[:, 0]])
+    return c[:, 1] & ~c[:, 0] & clear
+
+
+def first_confirmed(flags: np.ndarray, hold: int) -> int:
+    """Index of the frame ending the first run of ``hold`` consecutive true flags, or -1."""
+    streak = 0
+    for t, f in enumerate(np.asarray(flags, bool)):
+        streak = streak + 1 if f else 0
+        if streak >= hold:
+            return t
+    return -1
+
+
+def handover_success(objects: np.ndarray, speeds: np.ndarray, contacts: np.ndarray, basket_xy,
+                     cfg: TaskConfig) -> bool:
+    """Handover success (Paper §IV "Simulation": "confirmed transfer followed by basket containment"): a
+    transfer confirmed over ``transfer_hold_steps`` consecutive frames (``transfer_frames``), then, at or after
+    it, the jug inside the basket for ``success_hold_steps`` consecutive quasi-static frames."""
+    t0 = first_confirmed(transfer_frames(objects, contacts, cfg), cfg.transfer_hold_steps)
+    if t0 < 0:
+        return False
+    o, v = np.asarray(objects, float)[t0:], np.asarray(speeds, float)[t0:]
+    ok = [jug_in_basket(p[0], basket_xy, cfg) and quasi_static(sp, cfg) for p, sp in zip(o, v)]
+    return first_confirmed(ok, cfg.success_hold_steps) >= 0
+
+
+def handover_stages(objects: np.ndarray, contacts: np.ndarray, basket_xy, cfg: TaskConfig) -> dict[str, bool]:
+    """Handover stage metrics (Paper §IV "Simulation"; sequential, ours): "jug lifted" (its centre over
+    ``jug_lift_height`` above the first frame's), "transferred" (a confirmed transfer), "in basket" (the jug
+    inside the basket at or after the confirmed transfer)."""
+    o = np.asarray(objects, float)
+    t0 = first_confirmed(transfer_frames(o, contacts, cfg), cfg.transfer_hold_steps)
+    inside = t0 >= 0 and any(jug_in_basket(p, basket_xy, cfg) for p in o[t0:, 0])
+    return {"jug_lifted": bool(np.any(o[:, 0, 2] - o[0, 0, 2] > cfg.jug_lift_height)), "transferred": t0 >= 0,
+            "in_basket": bool(inside)}
+
+
 def endpoint_ok(task: str, poses: np.ndarray, cfg: TaskConfig, fixture_xy=None) -> bool:
     """Task endpoint geometry (Paper §IV-D): ball inside the basket volume; peg inserted
     (bottom below the fixture top, centre inside the hole); both fruits in the basket; the
     cube tower stacked. ``poses``: (7,) or (K, 7) truth poses of the task's objects.
-    ``fixture_xy``: peg_grid only (required there), the hole xy its configuration put the fixture at."""
+    ``fixture_xy``: peg_grid only (required there), the hole xy its configuration put the fixture at;
+    handover: the basket xy (containment only; the transfer is ``handover_success``'s)."""
     check_task(task)
+    if task in BIMANUAL_TASKS:
+        p = np.asarray(poses, float)
+        return jug_in_basket(p[0] if p.ndim == 2 else p, _fixture_xy(task, fixture_xy), cfg)
     if task in GRID_TASKS:
         p = np.asarray(poses, float)
         return peg_inserted(p[0] if p.ndim == 2 else p, _fixture_xy(task, fixture_xy), cfg)
@@ -428,10 +569,17 @@ def success_streak(previous: int, ok: bool, still: bool) -> int:
     return previous + 1 if (ok and still) else 0
 
 
-def success_over(task: str, objects: np.ndarray, speeds: np.ndarray, cfg: TaskConfig, fixture_xy=None) -> bool:
+def success_over(task: str, objects: np.ndarray, speeds: np.ndarray, cfg: TaskConfig, fixture_xy=None,
+                 contacts=None) -> bool:
     """The simulation success rule over a recorded trajectory (Paper §IV-D): endpoint geometry
     held ``success_hold_steps`` consecutive steps while quasi-static. ``objects`` (T, K, 7),
-    ``speeds`` (T,) the largest object speed per step; ``fixture_xy`` as ``endpoint_ok`` (peg_grid)."""
+    ``speeds`` (T,) the largest object speed per step; ``fixture_xy`` as ``endpoint_ok`` (peg_grid;
+    handover: the basket xy). Handover also needs ``contacts`` (T, 2), each hand touching the jug
+    (``handover_success``: confirmed transfer, then containment)."""
+    if task in BIMANUAL_TASKS:
+        if contacts is None:
+            raise ValueError("sim handover: field contacts: expected (T, 2) per-hand jug contact, got None")
+        return handover_success(objects, speeds, contacts, _fixture_xy(task, fixture_xy), cfg)
     streak = 0
     for poses, speed in zip(np.asarray(objects, float), np.asarray(speeds, float)):
         streak = success_streak(streak, endpoint_ok(task, poses, cfg, fixture_xy), quasi_static(speed, cfg))
@@ -478,14 +626,19 @@ def peg_grid_stages(objects: np.ndarray) -> dict[str, bool]:
     return {"peg_moved": object_moved(np.asarray(objects, float)[:, 0, :3], EvalConfig())}
 
 
-STAGE_TASKS = PAIR_TASKS + GRID_TASKS  # the tasks of Table V with stage metrics
+STAGE_TASKS = PAIR_TASKS + GRID_TASKS + BIMANUAL_TASKS  # Table V's tasks with stage metrics, and handover
 
 
-def stage_metrics(task: str, objects: np.ndarray, cfg: TaskConfig) -> dict[str, bool]:
-    """Table V's fixed stage metrics of a simulation task over a trajectory (T, K, 7)."""
+def stage_metrics(task: str, objects: np.ndarray, cfg: TaskConfig, contacts=None, basket_xy=None) -> dict[str, bool]:
+    """Table V's fixed stage metrics of a simulation task over a trajectory (T, K, 7); handover
+    (``handover_stages``) also needs ``contacts`` (T, 2) and ``basket_xy`` (2,)."""
     check_task(task)
     if task not in STAGE_TASKS:
         raise ValueError(f"sim {task}: field task: stage metrics exist for {STAGE_TASKS}")
+    if task in BIMANUAL_TASKS:
+        if contacts is None:
+            raise ValueError("sim handover: field contacts: expected (T, 2) per-hand jug contact, got None")
+        return handover_stages(objects, contacts, _fixture_xy(task, basket_xy), cfg)
     if task in GRID_TASKS:
         return peg_grid_stages(objects)
     return fruit_stages(objects, cfg) if task == "fruit" else cube_stages(objects, cfg)
@@ -503,6 +656,20 @@ def _box_distance(pose7, p, half) -> np.ndarray:
     return np.abs(outside + inside)
 
 
+def _jug_distance(pose7, p, cfg: TaskConfig) -> np.ndarray:
+    """Unsigned distance to the jug: the nearer of its cylinder body's and its handle box's surfaces."""
+    R = _quat_to_mat(pose7[3:])
+    local = (p - pose7[:3]) @ R
+    radial = np.linalg.norm(local[:, :2], axis=1) - cfg.jug_radius
+    axial = np.abs(local[:, 2]) - cfg.jug_half_height
+    q = np.stack([radial, axial], axis=1)
+    body = np.abs(np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(np.max(q, axis=1), 0.0))
+    hz = cfg.jug_handle_half[2]
+    centre = pose7[:3] + R @ np.array([cfg.jug_handle_offset, 0.0, cfg.jug_half_height - hz])
+    handle = _box_distance(np.concatenate([centre, pose7[3:]]), p, cfg.jug_handle_half)
+    return np.minimum(body, handle)
+
+
 def surface_distance(task: str, pose7: np.ndarray, points: np.ndarray, cfg: TaskConfig, obj: int = 0) -> np.ndarray:
     """Unsigned distance (N,) from world points (N,3) to the surface of movable object ``obj``
     (sphere for the ball and the fruits, box for the peg (peg, peg_grid) and the cubes), from its (7,) truth pose."""
@@ -515,6 +682,8 @@ def surface_distance(task: str, pose7: np.ndarray, points: np.ndarray, cfg: Task
         return _sphere_distance(pose7, p, (cfg.orange_radius, cfg.lime_radius)[obj])
     if task == "cube":
         return _box_distance(pose7, p, (cfg.cube_half,) * 3)
+    if task == "handover":
+        return _jug_distance(pose7, p, cfg)
     return _box_distance(pose7, p, cfg.peg_half)
 
 
