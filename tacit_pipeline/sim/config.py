@@ -114,12 +114,13 @@ class TaskConfig:
     # table's long axis x runs between the two bases and each base is 0.55 m from the table centre
     handover_arm1_base_xy: tuple[float, float] = (1.1, 0.0)
     handover_arm1_base_yaw: float = 3.141592653589793
-    # the jug (ours; the paper names no shape): an upright cylinder body (radius, half-height) with a box handle
-    # on its +x side (toward arm 1): half-size (along x, y, z), centre offset from the body axis along x
+    # the jug (ours; the paper names no shape): an upright cylinder body (radius, half-height) with a block handle
+    # on its +x side (toward arm 1), flush with the body's top: half-size (along x, y, z), centre offset from the
+    # body axis along x; a thin bridge joins it to the body, leaving a gap the fingers of the body grasp clear
     jug_radius: float = 0.03
     jug_half_height: float = 0.06
-    jug_handle_half: tuple[float, float, float] = (0.02, 0.01, 0.03)
-    jug_handle_offset: float = 0.05
+    jug_handle_half: tuple[float, float, float] = (0.03, 0.02, 0.03)
+    jug_handle_offset: float = 0.072
     jug_mass: float = 0.08
     jug_friction: tuple[float, float, float] = (1.2, 0.01, 0.0005)
     # five jug positions on arm 0's side (corners and centre of 2 * half about the centre) ...
@@ -127,7 +128,7 @@ class TaskConfig:
     jug_support_half: tuple[float, float] = (0.04, 0.06)
     # ... and two basket positions on arm 1's side: 5 x 2 = 10 configurations (placement i: jug i // 2, basket i % 2)
     handover_basket_centers: tuple[tuple[float, float], ...] = ((0.74, -0.14), (0.74, 0.12))
-    handover_basket_inner_half: tuple[float, float] = (0.07, 0.07)
+    handover_basket_inner_half: tuple[float, float] = (0.09, 0.09)
     # "confirmed transfer" (Paper §IV "Simulation", ours in detail): hand 1 touches the jug, hand 0 does not, and
     # the jug's lowest point is over this height above the table, for ``transfer_hold_steps`` consecutive steps
     transfer_clearance: float = 0.03
@@ -200,6 +201,14 @@ class ExpertConfig:
     # cube bottom relative to the tower top when the hand opens: pressed 2 mm down, so the support's friction holds
     # the cube while the fingers part (released above it, the faster thumb lets go first and the fingers shove it)
     cube_place_height: float = -0.002
+    # bimanual handover (Paper §IV "Simulation"; ours): arm 0 closes on the jug's body as on a cube, arm 1 on the
+    # handle block as on the peg; the moving phases run at ``handover_time_scale`` of the nominal durations above
+    handover_time_scale: float = 0.7
+    jug_grasp_height: float = 0.075  # arm 0's palm above the jug top at the grasp
+    handle_grasp_height: float = 0.012  # arm 1's palm above the handle top at the grasp
+    handover_point: tuple[float, float, float] = (0.52, 0.0, 0.22)  # the jug centre at the handover (world, m)
+    jug_place_height: float = 0.015  # jug bottom above the basket floor when arm 1 opens its hand
+    handover_retreat: tuple[float, float, float] = (-0.12, 0.0, 0.10)  # arm 0's palm move after letting go
     ik_iterations: int = 3
     ik_damping: float = 1e-3
     ik_posture_cost: float = 1e-2

@@ -246,9 +246,15 @@ class ScriptedExpert:
 
 def make_expert(task: str, env: SimEnv, rng: np.random.Generator, config: SimConfig) -> ScriptedExpert:
     """The task's scripted expert: one pick (ball, peg, peg_grid: the peg expert aimed at the moved
-    hole) or two (fruit, cube: ``pick_place.PairExpert``)."""
+    hole), two (fruit, cube: ``pick_place.PairExpert``) or the two-arm handover
+    (``handover.HandoverExpert``)."""
     from tacit_pipeline.sim.pick_place import PairExpert  # it builds on this module's expert
-    from tacit_pipeline.sim.tasks import PAIR_TASKS
+    from tacit_pipeline.sim.tasks import BIMANUAL_TASKS, PAIR_TASKS
+
+    if task in BIMANUAL_TASKS:
+        from tacit_pipeline.sim.handover import HandoverExpert
+
+        return HandoverExpert(task, env, rng, config)
 
     return PairExpert(task, env, rng, config) if task in PAIR_TASKS else ScriptedExpert(task, env, rng, config)
 
@@ -261,7 +267,9 @@ def generate_demo(task: str, placement, seed: int, config: SimConfig | None = No
     """One scripted demonstration driven through ``SimEnv.step`` (Paper §IV-B).
 
     Frame t is the observation before action t. Stops when the script ends (or at the
-    30 s cap); ``attrs["success"]`` is the env's latched success criterion.
+    30 s cap); ``attrs["success"]`` is the env's latched success criterion. Handover records
+    ``arms = 2`` (46-D state / action, 8 fingertip and 2 palm poses, 6 tactile streams) and, in
+    its attributes, the basket xy and whether the transfer was confirmed.
     """
     config = (config or SimConfig()).for_task(task)  # the task's control rate: the episode records its fps
     env = SimEnv(task, config)
@@ -279,7 +287,7 @@ def generate_demo(task: str, placement, seed: int, config: SimConfig | None = No
         episode_id=f"sim_{task}_p{env.placement}_s{int(seed)}",
         task=task,
         fps=float(config.fps),
-        arms=1,
+        arms=env.arms,
         placement=env.placement,
         source="sim",
         time=_stack(frames, "time"),
@@ -296,11 +304,13 @@ def generate_demo(task: str, placement, seed: int, config: SimConfig | None = No
         fingertip_poses=_stack(frames, "robot/fingertip_poses"),
         palm_pose=_stack(frames, "robot/palm_pose"),
         state=_stack(frames, "robot/state"),
-        action=np.stack(actions).astype(np.float32).reshape(-1, N_JOINTS),
+        action=np.stack(actions).astype(np.float32).reshape(-1, N_JOINTS * env.arms),
         objects=_stack(frames, "truth/objects"),
         object_names=list(env.object_names),
         attrs={"success": bool(env.success()), "seed": int(seed), "generator": "scripted_expert",
                "workspace_min": list(config.task.workspace_min), "workspace_max": list(config.task.workspace_max),
                "start_arm_jitter": float(config.start_arm_jitter),
-               **({} if env.fixture_xy() is None else {"fixture_xy": [float(v) for v in env.fixture_xy()]})},
+               **({} if env.fixture_xy() is None else {"fixture_xy": [float(v) for v in env.fixture_xy()]}),
+               **({} if env.basket_xy() is None else {"basket_xy": [float(v) for v in env.basket_xy()],
+                                                      "transferred": bool(env.transferred())})},
     )

@@ -315,7 +315,10 @@ def jug_xml(cfg: TaskConfig) -> str:
             f'condim="4" friction="{fr}" rgba="0.3 0.55 0.8 1" {MOVABLE}/>'
             f'<geom name="jug_handle" type="box" pos="{cfg.jug_handle_offset:.6g} 0 {h - hz:.6g}" '
             f'size="{hx:.6g} {hy:.6g} {hz:.6g}" mass="{0.2 * cfg.jug_mass:.6g}" condim="4" friction="{fr}" '
-            f'rgba="0.25 0.45 0.7 1" {MOVABLE}/></body>')
+            f'rgba="0.25 0.45 0.7 1" {MOVABLE}/>'
+            f'<geom name="jug_bridge" type="box" pos="{0.5 * (r + cfg.jug_handle_offset - hx):.6g} 0 {h - 0.01:.6g}" '
+            f'size="{0.5 * (cfg.jug_handle_offset - hx - r) + 0.002:.6g} 0.005 0.01" mass="0.001" condim="4" '
+            f'friction="{fr}" rgba="0.25 0.45 0.7 1" {MOVABLE}/></body>')
 
 
 def cube_base_xml(cfg: TaskConfig) -> str:
@@ -657,7 +660,8 @@ def _box_distance(pose7, p, half) -> np.ndarray:
 
 
 def _jug_distance(pose7, p, cfg: TaskConfig) -> np.ndarray:
-    """Unsigned distance to the jug: the nearer of its cylinder body's and its handle box's surfaces."""
+    """Unsigned distance to the jug: the nearer of its cylinder body's and its handle box's surfaces (the thin
+    bridge between them is left out)."""
     R = _quat_to_mat(pose7[3:])
     local = (p - pose7[:3]) @ R
     radial = np.linalg.norm(local[:, :2], axis=1) - cfg.jug_radius
