@@ -4,8 +4,10 @@ Runs n seeded demonstrations (placements in turn, seeds first..first+n-1, the sc
 `tacit-sim generate`) and prints the success rate, frames and seconds per demonstration.
 Tasks: every ``tacit_pipeline.sim.tasks.TASKS`` (default: all of them). Fruit and cube have 25
 joint configurations, so ``--n 50`` is their full set, each demonstrated twice (Paper §IV-B);
-peg_grid has 9 (peg, hole) pairs, ``--n 18`` its full set. These three also print the Table V
-stage metrics over the demonstrations.
+peg_grid has 9 (peg, hole) pairs, ``--n 18`` its full set; handover (two arms) has 10
+configurations, ``--n 20`` each twice. These four also print the stage metrics over the
+demonstrations (handover: from the episode's ``attrs["stages"]``, which needs the simulator's
+per-hand contacts).
 
 ``--camera W H`` renders a smaller camera: the camera only reads the scene (rays), so the
 physics and hence the success are the same, minutes faster.
@@ -32,13 +34,16 @@ def run(task: str, n: int = 20, seed: int = 0, start_jitter: float = 0.0,
         config = SimConfig(start_arm_jitter=start_jitter)
         if camera is not None:
             config.camera.width, config.camera.height = camera
+            config.handover_camera.width, config.handover_camera.height = camera
         t0 = time.perf_counter()
         ep = generate_demo(task, placement, s, config)
         secs.append(time.perf_counter() - t0)
         ok.append(bool(ep.attrs["success"]))
         frames.append(ep.n_frames)
         fps = ep.fps
-        if task in STAGE_TASKS:
+        if "stages" in ep.attrs:  # handover: recorded by generate_demo from the per-hand contacts
+            stages.append(dict(ep.attrs["stages"]))
+        elif task in STAGE_TASKS:
             stages.append(stage_metrics(task, ep.objects, config.task))
     rate = float(np.mean(ok))
     print(f"[expert] {task} at {fps:g} Hz (start jitter {start_jitter} rad): {sum(ok)}/{n} successful "

@@ -12,6 +12,11 @@ Each task's events use its θ_on default (``labels.contact.task_event_config``: 
 peg, 20 for fruit, cube and peg_grid); ``--theta-on`` overrides it for every task. With two objects
 (fruit, cube) an onset centroid is scored against the nearest object's surface.
 
+Two-arm episodes (handover, Paper §IV "Simulation": "one attention head per hand, each supervised
+only on frames before that hand's next contact"): the chain runs per hand; the task line sums both
+hands, and one line per hand reports that hand's events per demonstration, retained frames (of
+its T frames), covered demonstrations and onset-centroid distance to the jug's true surface.
+
 The true object poses (truth/objects) are read here, by the evaluator only; the label chain
 never sees them.
 """
@@ -47,6 +52,7 @@ def run(roots, theta_on: float | None = None) -> dict:
     print(f"[labels] paper (real robot): {paper_line()}")
     for root in roots:
         dist, labels, task, cfg = [], [], None, base
+        hand_dist: dict[int, list[float]] = {}
         gate = gate_episodes(list_episodes(root))  # the validation gate every reader of raw episodes passes
         for line in gate.fault_lines():
             print(f"[labels] skipped: {line}")
@@ -59,8 +65,11 @@ def run(roots, theta_on: float | None = None) -> dict:
             cfg = dataclasses.replace(base, events=events)
             lb = episode_labels(ep, cfg)
             labels.append(lb)
-            for e, m in zip(lb.events[0], lb.onset_centroids[0]):
-                dist.append(float(nearest_surface_distance(ep.task, ep.objects[e.start], m[None], task_cfg)[0]))
+            for h in range(lb.arms):
+                for e, m in zip(lb.events[h], lb.onset_centroids[h]):
+                    d_h = float(nearest_surface_distance(ep.task, ep.objects[e.start], m[None], task_cfg)[0])
+                    dist.append(d_h)
+                    hand_dist.setdefault(h, []).append(d_h)
         if not labels:
             print(f"[labels] {root}: no episode passed the gate")
             continue
@@ -79,7 +88,30 @@ def run(roots, theta_on: float | None = None) -> dict:
               f"({cov.retained_percent:.1f} %), {int(cov.demos_covered)}/{len(labels)} demos covered, "
               f"{int(cov.low_peak_frames)} retained frames with aligned peak < η; onset centroid to the nearest "
               f"true surface median {np.median(d):.1f} mm (goal <= 10), max {np.max(d):.1f} mm")
+        if labels[0].arms > 1:
+            out[task]["hands"] = hand_rows(labels, hand_dist)
+            for h, r in enumerate(out[task]["hands"]):
+                print(f"[labels] {task} hand {h}: {r['events_total']} events ({r['events_per_demo']:.1f}/demo), "
+                      f"{r['frames_retained']}/{r['frames_total']} frames retained ({r['retained_percent']:.1f} %), "
+                      f"{r['demos_covered']}/{len(labels)} demos covered; onset centroid to the true surface "
+                      f"median {r['onset_median_mm']:.1f} mm, max {r['onset_max_mm']:.1f} mm")
     return out
+
+
+def hand_rows(labels, hand_dist: dict[int, list[float]]) -> list[dict]:
+    """Per hand of two-arm labels: events, TACIT-retained frames (of the hand's T frames per demo), covered
+    demonstrations (the hand has retained frames) and onset-centroid distances (mm) to the true surface."""
+    rows = []
+    for h in range(labels[0].arms):
+        events = sum(len(lb.events[h]) for lb in labels)
+        retained = int(sum(np.count_nonzero(lb.tacit_mask[h]) for lb in labels))
+        total = int(sum(lb.n_frames for lb in labels))
+        d = 1000 * np.asarray(hand_dist.get(h) or [np.nan])
+        rows.append(dict(events_total=int(events), events_per_demo=events / len(labels), frames_retained=retained,
+                         frames_total=total, retained_percent=100.0 * retained / total,
+                         demos_covered=int(sum(bool(np.any(lb.tacit_mask[h])) for lb in labels)),
+                         onset_median_mm=float(np.median(d)), onset_max_mm=float(np.max(d))))
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:

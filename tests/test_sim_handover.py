@@ -4,6 +4,8 @@ containment"): the two-arm model, the configurations, the success rule and stage
 hand-built trajectories, the rate and θ_on owners."""
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
@@ -131,3 +133,33 @@ def test_jug_surface_distance():
     pts = np.array([[0.4 + CFG.jug_radius, 0.1, 0.05], [0.4, 0.1, 2 * CFG.jug_half_height + 0.01],
                     [0.4 + CFG.jug_handle_offset + CFG.jug_handle_half[0], 0.1, 0.1]])
     assert np.allclose(surface_distance("handover", pose, pts, CFG), [0.0, 0.01, 0.0], atol=1e-9)
+
+
+def test_expert_demo_is_a_valid_two_arm_episode_with_labels_per_hand(tmp_path):
+    """One full scripted handover (small camera): success with a confirmed transfer, an arms = 2 episode
+    that passes validation, and the label chain's events and supervision on both hands, each hand's
+    supervised frames before that hand's contact."""
+    from tacit_pipeline.episodes.format import read_episode, write_episode
+    from tacit_pipeline.episodes.validate import validate_episode
+    from tacit_pipeline.labels.observation import ObservationConfig, episode_labels
+    from tacit_pipeline.sim.expert import generate_demo
+
+    ep = generate_demo("handover", 4, 0, small_config())
+    assert ep.arms == 2 and ep.fps == 30.0 and ep.state.shape[1] == 46 and ep.action.shape[1] == 46
+    assert ep.attrs["success"] and ep.attrs["transferred"]
+    assert ep.attrs["stages"] == {"jug_lifted": True, "transferred": True, "in_basket": True}
+    assert np.allclose(ep.attrs["basket_xy"], PLACEMENTS["handover"][4, 1])
+    assert list(ep.sensor_arm()) == [0, 0, 0, 1, 1, 1]
+    path = write_episode(tmp_path, ep)
+    assert validate_episode(path) == []
+    ep = read_episode(path)
+    cfg = ObservationConfig()
+    lb = episode_labels(ep, dataclasses.replace(cfg, events=task_event_config("handover", cfg.events)))
+    assert lb.arms == 2 and all(len(lb.events[h]) >= 1 for h in range(2))
+    first = [lb.events[h][0].start for h in range(2)]
+    assert first[0] < first[1]  # hand 0 grasps the jug before hand 1 takes it
+    for h in range(2):
+        sup = np.flatnonzero(lb.tacit_mask[h])
+        assert len(sup) > 0 and sup.min() < first[h]  # supervision before the hand's first contact
+        # every supervised frame of a hand precedes that hand's next contact, the event supervising it
+        assert all(lb.events[h][lb.index[h, t]].start > t for t in sup)

@@ -119,7 +119,7 @@ class TaskConfig:
     # body axis along x; a thin bridge joins it to the body, leaving a gap the fingers of the body grasp clear
     jug_radius: float = 0.03
     jug_half_height: float = 0.06
-    jug_handle_half: tuple[float, float, float] = (0.03, 0.02, 0.03)
+    jug_handle_half: tuple[float, float, float] = (0.03, 0.02, 0.045)
     jug_handle_offset: float = 0.072
     jug_mass: float = 0.08
     jug_friction: tuple[float, float, float] = (1.2, 0.01, 0.0005)

@@ -29,6 +29,7 @@ from tacit_pipeline.episodes.format import Episode
 from tacit_pipeline.sim.config import SimConfig
 from tacit_pipeline.sim.env import SimEnv
 from tacit_pipeline.sim.robot import FINGERS, N_JOINTS, home_q, ik_model
+from tacit_pipeline.sim.tasks import stage_metrics
 
 PALM_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # palm +z = world -z
 
@@ -269,20 +270,27 @@ def generate_demo(task: str, placement, seed: int, config: SimConfig | None = No
     Frame t is the observation before action t. Stops when the script ends (or at the
     30 s cap); ``attrs["success"]`` is the env's latched success criterion. Handover records
     ``arms = 2`` (46-D state / action, 8 fingertip and 2 palm poses, 6 tactile streams) and, in
-    its attributes, the basket xy and whether the transfer was confirmed.
+    its attributes, the basket xy, whether the transfer was confirmed and the stage metrics
+    (``tasks.handover_stages``, from the simulator's per-hand contacts).
     """
     config = (config or SimConfig()).for_task(task)  # the task's control rate: the episode records its fps
     env = SimEnv(task, config)
     frame = env.reset(placement, seed)
     expert = make_expert(task, env, np.random.default_rng([int(seed), 3]), config)
-    frames, actions = [], []
+    frames, actions, contacts = [], [], []
     max_steps = int(round(config.max_time * config.fps))
     while len(frames) < max_steps and not expert.done:
         action = expert.act()
         frames.append(frame)
         actions.append(action)
+        if env.arms == 2:
+            contacts.append(env.hand_contacts())
         frame = env.step(action)
     calib = env.calibration()
+    # handover: the stage metrics need each hand's jug contact, simulator truth the format does not carry
+    stages = ({} if env.arms == 1 else {"stages": stage_metrics(task, _stack(frames, "truth/objects"), config.task,
+                                                                contacts=np.asarray(contacts),
+                                                                basket_xy=env.basket_xy())})
     return Episode(
         episode_id=f"sim_{task}_p{env.placement}_s{int(seed)}",
         task=task,
@@ -312,5 +320,5 @@ def generate_demo(task: str, placement, seed: int, config: SimConfig | None = No
                "start_arm_jitter": float(config.start_arm_jitter),
                **({} if env.fixture_xy() is None else {"fixture_xy": [float(v) for v in env.fixture_xy()]}),
                **({} if env.basket_xy() is None else {"basket_xy": [float(v) for v in env.basket_xy()],
-                                                      "transferred": bool(env.transferred())})},
+                                                      "transferred": bool(env.transferred())}), **stages},
     )
