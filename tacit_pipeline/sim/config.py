@@ -207,7 +207,7 @@ class ExpertConfig:
     jug_grasp_height: float = 0.075  # arm 0's palm above the jug top at the grasp
     handle_grasp_height: float = 0.012  # arm 1's palm above the handle top at the grasp
     handover_point: tuple[float, float, float] = (0.52, 0.0, 0.22)  # the jug centre at the handover (world, m)
-    jug_place_height: float = 0.015  # jug bottom above the basket floor when arm 1 opens its hand
+    jug_place_height: float = 0.005  # jug bottom above the basket floor when arm 1 opens its hand
     handover_retreat: tuple[float, float, float] = (-0.12, 0.0, 0.10)  # arm 0's palm move after letting go
     ik_iterations: int = 3
     ik_damping: float = 1e-3
