@@ -90,7 +90,7 @@ def test_step_rejects_a_malformed_action(ball_env):
 
 def test_unknown_task_and_placement_raise():
     with pytest.raises(ValueError, match="task"):
-        SimEnv("handover", small_config())  # a paper task the simulator does not build ("cube" is one now)
+        SimEnv("drawer", small_config())  # not a task of the simulator ("handover" is one now)
     env = SimEnv("peg", small_config())
     with pytest.raises(ValueError, match="placement"):
         env.reset(5, seed=0)
