@@ -163,3 +163,8 @@ def test_expert_demo_is_a_valid_two_arm_episode_with_labels_per_hand(tmp_path):
         assert len(sup) > 0 and sup.min() < first[h]  # supervision before the hand's first contact
         # every supervised frame of a hand precedes that hand's next contact, the event supervising it
         assert all(lb.events[h][lb.index[h, t]].start > t for t in sup)
+    # the 46-D actions replayed open loop reproduce the demonstration
+    from tacit_pipeline.sim.replay import replay_episode
+
+    r = replay_episode(ep, small_config())
+    assert r.replayed_success and r.object_error_final_mm < 5.0
