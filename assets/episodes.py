@@ -47,12 +47,17 @@ SENSOR_INTERVAL_S = 30  # how often the sensor lists a recorded directory
 def observation_config(settings: TacitSettings, task: str) -> ObservationConfig:
     """Label-chain config of ``task`` in this run (θ_on: the settings' override, else the task's default;
     an explicit crop from settings; everything else the SPEC's defaults; crop None: each episode's workspace
-    box)."""
+    box; A1's camera-only cloud: the policy config's points for the task's arms, 1,500 or, for the two-arm
+    handover, 2,400)."""
+    from policies.config import policy_config
+    from tacit_pipeline.sim.tasks import BIMANUAL_TASKS
+
     cfg = ObservationConfig()
     crop = {} if settings.crop_min is None or settings.crop_max is None else \
         {"crop_min": tuple(settings.crop_min), "crop_max": tuple(settings.crop_max)}
+    n_dp3 = policy_config("a1_dp3", arms=2 if task in BIMANUAL_TASKS else 1).n_points
     return dataclasses.replace(cfg, events=dataclasses.replace(cfg.events, theta_on=settings.task_theta_on(task)),
-                               cloud=dataclasses.replace(cfg.cloud, **crop))
+                               cloud=dataclasses.replace(cfg.cloud, n_dp3=n_dp3, **crop))
 
 
 def episode_fault_line(name: str, exc: BaseException) -> str:

@@ -16,15 +16,15 @@ DEFAULT_TASKS = ("ball", "peg")  # the robot-like tasks of `make run` / `make re
 # the paper's simulation benchmark (§IV "Simulation", Tables IV and V): the same assets as ball and peg, one group
 # each, plus the cross-task benchmark/report; `--plan sim` runs them. Adding a task is one entry here (it needs its
 # sim.tasks placements, success rule and, for Table V, stage metrics).
-BENCHMARK_TASKS = ("fruit", "peg_grid", "cube")  # the paper's row order of Table IV (handover not built yet)
+BENCHMARK_TASKS = ("fruit", "peg_grid", "cube", "handover")  # the paper's row order of Table IV
 TASKS = DEFAULT_TASKS + BENCHMARK_TASKS  # every task the code location builds a group for
 DEFAULT_N_DEMOS = 10  # demonstrations per task unless n_demos_per_task names it (robot-like scale)
 # the paper's demonstrations per benchmark task (§IV "Simulation": two per configuration, 50 for fruit and cube,
-# 18 for the 3 x 3 peg grid)
-BENCHMARK_N_DEMOS = {"fruit": 50, "peg_grid": 18, "cube": 50}
+# 18 for the 3 x 3 peg grid, 20 for handover's 10 configurations)
+BENCHMARK_N_DEMOS = {"fruit": 50, "peg_grid": 18, "cube": 50, "handover": 20}
 DEFAULT_EVAL_TRIALS = 2  # trials per placement and evaluation seed unless eval_trials_per_task names it (paper §IV-D)
 # the paper's sweeps per evaluation seed of the benchmark (§IV "Evaluation protocol": three; with the seeds 0, 1, 42:
-# 225 primary and 144 held-out rollouts per policy for fruit and cube)
+# 225 primary and 144 held-out rollouts per policy for fruit and cube, 10 x 3 x 3 = 90 for handover)
 BENCHMARK_EVAL_TRIALS = {t: 3 for t in BENCHMARK_TASKS}
 
 

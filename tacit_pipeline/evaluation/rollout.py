@@ -26,14 +26,16 @@ point, which already contain the arrival.
 
 Logged per frame, nothing from the policy's future: the trial keys, ``step``, ``time``,
 palm origin, object position (object 0: ``obj_x/y/z``; a second object of a two-object task: ``obj1_x/y/z``),
-the three sensed fingertip centres, ``tactile_now`` (any
+the three sensed fingertip centres (a two-arm task, handover: arm 0's as ``palm_*`` / ``tip<k>_*`` and arm 1's as
+``palm_<a>_arm1`` / ``tip<k>_<a>_arm1``; its object is the jug), ``tactile_now`` (any
 valid taxel depth below the activation depth in this frame), ``tactile_active`` (activation seen in this
 frame or before, as INTERFACES.md defines it), ``replan`` (the policy was called on this
 frame), attention centroid/peak of arm 0 on replanning frames (NaN elsewhere and for
 policies without attention), the trial-level ``success`` and the trial's ``horizon_s``. For a task with
-stage metrics (``sim.tasks.stage_metrics``: fruit, cube) one bool column ``stage_<name>`` per stage: the
+stage metrics (``sim.tasks.stage_metrics``: fruit, cube, handover) one bool column ``stage_<name>`` per stage: the
 stage reached by that step, i.e. ``stage_metrics`` over the objects' trajectory from the reset frame up to
-the step (computed once the trial ends, from the logged object poses; a log with a stage column for a
+the step (computed once the trial ends, from the logged object poses and, for handover, the per-hand jug
+contacts ``env.hand_contacts()`` recorded each step and the reset's ``env.basket_xy()``; a log with a stage column for a
 task ball or peg never has them). Success is the env's own rule (``env.success()``: the task's endpoint
 held while quasi-static).
 """
@@ -133,13 +135,22 @@ def tactile_now(frame: dict, config: RolloutConfig = RolloutConfig()) -> bool:
 
 
 def _frame_row(frame: dict, obj: np.ndarray, config: RolloutConfig) -> dict:
-    palm = np.asarray(frame["robot/palm_pose"], dtype=np.float64)[0, :3, 3]
-    tips = np.asarray(frame["robot/fingertip_poses"], dtype=np.float64)[list(config.sensed_tips), :3, 3]
+    """One log row's poses: arm 0's palm and sensed tips as ``palm_*`` / ``tip<k>_*``; for a two-arm frame
+    (``robot/palm_pose`` (2, 4, 4), ``robot/fingertip_poses`` (8, 4, 4), arm 0's four first) arm 1's as
+    ``palm_<a>_arm1`` / ``tip<k>_<a>_arm1``."""
+    palms = np.asarray(frame["robot/palm_pose"], dtype=np.float64)
+    all_tips = np.asarray(frame["robot/fingertip_poses"], dtype=np.float64)
+    per_arm = all_tips.shape[0] // max(len(palms), 1)  # fingertip frames per arm (4)
     row = {"time": float(frame["time"])}
-    row.update({f"palm_{a}": palm[i] for i, a in enumerate(AXES)})
-    row.update({f"obj_{a}": obj[i] for i, a in enumerate(AXES)})
-    for k in range(tips.shape[0]):
-        row.update({f"tip{k}_{a}": tips[k, i] for i, a in enumerate(AXES)})
+    for arm in range(len(palms)):  # one-arm order as before: palm, obj, tips; then arm 1's palm and tips
+        sfx = "" if arm == 0 else f"_arm{arm}"
+        palm = palms[arm, :3, 3]
+        tips = all_tips[[arm * per_arm + t for t in config.sensed_tips], :3, 3]
+        row.update({f"palm_{a}{sfx}": palm[i] for i, a in enumerate(AXES)})
+        if arm == 0:
+            row.update({f"obj_{a}": obj[i] for i, a in enumerate(AXES)})
+        for k in range(tips.shape[0]):
+            row.update({f"tip{k}_{a}{sfx}": tips[k, i] for i, a in enumerate(AXES)})
     return row
 
 
@@ -150,21 +161,36 @@ def _object_poses(env) -> np.ndarray | None:
 
 
 def _has_stages(env) -> bool:
-    from tacit_pipeline.sim.tasks import PAIR_TASKS
+    from tacit_pipeline.sim.tasks import BIMANUAL_TASKS, PAIR_TASKS
 
-    return getattr(env, "task", None) in PAIR_TASKS and callable(getattr(env, "object_poses", None))
+    return getattr(env, "task", None) in PAIR_TASKS + BIMANUAL_TASKS and callable(getattr(env, "object_poses", None))
 
 
-def stage_columns(task: str, objects: np.ndarray, task_config) -> dict[str, np.ndarray]:
+def _is_bimanual(env) -> bool:
+    from tacit_pipeline.sim.tasks import BIMANUAL_TASKS
+
+    return getattr(env, "task", None) in BIMANUAL_TASKS
+
+
+def stage_columns(task: str, objects: np.ndarray, task_config, contacts=None,
+                  basket_xy=None) -> dict[str, np.ndarray]:
     """Per-step ``stage_<name>`` flags (T,) of a trajectory ``objects`` (T, K, 7): True from the first
-    step ``t`` where ``sim.tasks.stage_metrics(task, objects[: t + 1], task_config)[name]`` holds. The
+    step ``t`` where ``sim.tasks.stage_metrics(task, objects[: t + 1], task_config)[name]`` holds (handover:
+    with ``contacts[: t + 1]``, the per-step per-hand jug contacts (T, 2), and the reset's ``basket_xy``). The
     stage metrics are "reached at some frame" measures (a longer prefix never un-reaches one), so the first
     step is found by bisection over prefixes (O(T log T), not a metric call per step)."""
     from tacit_pipeline.sim.tasks import stage_metrics
 
     o = np.asarray(objects, dtype=np.float64)
     T = o.shape[0]
-    final = stage_metrics(task, o, task_config)
+    c = None if contacts is None else np.asarray(contacts, dtype=bool)
+
+    def metrics(n: int) -> dict[str, bool]:
+        if c is None:
+            return stage_metrics(task, o[:n], task_config)
+        return stage_metrics(task, o[:n], task_config, contacts=c[:n], basket_xy=basket_xy)
+
+    final = metrics(T)
     out = {}
     for name, reached in final.items():
         col = np.zeros(T, dtype=bool)
@@ -172,7 +198,7 @@ def stage_columns(task: str, objects: np.ndarray, task_config) -> dict[str, np.n
             lo, hi = 0, T - 1  # the first prefix end where the stage holds lies in [lo, hi]
             while lo < hi:
                 mid = (lo + hi) // 2
-                if stage_metrics(task, o[: mid + 1], task_config)[name]:
+                if metrics(mid + 1)[name]:
                     hi = mid
                 else:
                     lo = mid + 1
@@ -222,6 +248,8 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
 
     rows: list[dict] = []
     poses: list[np.ndarray] = []  # per logged frame, (K, 7) object poses (two-object tasks' obj1_* and stages)
+    contacts: list[np.ndarray] = []  # two-arm tasks: per logged frame, each hand touching the object (stages)
+    bimanual = _is_bimanual(env)
     seen = False
     success = False
     with torch.random.fork_rng(devices=[]), torch.inference_mode():
@@ -233,6 +261,8 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
         for step in range(config.n_steps + 1):
             row = _frame_row(frame, np.asarray(env.object_position(), dtype=np.float64), config)
             pose = _object_poses(env)
+            if bimanual:
+                contacts.append(np.asarray(env.hand_contacts(), dtype=bool).reshape(2))
             if pose is not None:
                 poses.append(pose)
                 if len(pose) > 1:
@@ -264,7 +294,8 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
 
     df = pd.DataFrame(rows)
     if _has_stages(env):
-        for name, col in stage_columns(env.task, np.stack(poses), env.config.task).items():
+        extra = {"contacts": np.stack(contacts), "basket_xy": env.basket_xy()} if bimanual else {}
+        for name, col in stage_columns(env.task, np.stack(poses), env.config.task, **extra).items():
             df[name] = col
     for k, v in meta.items():
         df[k] = v
