@@ -27,7 +27,8 @@ def sim_config(settings: TacitSettings):
     from tacit_pipeline.sim.config import SimConfig
 
     cfg = SimConfig(start_arm_jitter=settings.start_arm_jitter)
-    cfg.camera.width, cfg.camera.height = settings.camera_width, settings.camera_height
+    for camera in (cfg.camera, cfg.handover_camera):  # handover renders with its own two-arm camera (for_task)
+        camera.width, camera.height = settings.camera_width, settings.camera_height
     return cfg
 
 
