@@ -1,8 +1,9 @@
 """Issue 9's bimanual floor: the handover group end to end on tiny data, in process (the pattern of
 tests/test_benchmark.py): raw (2 simulated two-arm demonstrations, small camera) -> every episode partition ->
 labels (arms = 2, per hand, θ_on 20) -> the training set (46-D state/action, 600 camera + 1,800 tactile points)
--> a 4-step TACIT training (two attention heads, 46-D actions) -> one closed-loop handover trial (arm 1's
-columns, 46-D actions executed, stage_* columns) -> the benchmark report's Table IV "Bimanual handover" cell."""
+-> a 4-step TACIT training (two attention heads, 46-D actions) and a 4-step A1 (2,400 camera points) -> one
+closed-loop handover trial (arm 1's columns, 46-D actions executed, stage_* columns) -> the benchmark report's
+Table IV "Bimanual handover" cell."""
 from __future__ import annotations
 
 import dagster as dg
@@ -33,6 +34,7 @@ def _defs(settings) -> dg.Definitions:
             dg.define_asset_job("episodes", selection=[key("episode_labels")], partitions_def=EPISODE_PARTITIONS[TASK]),
             dg.define_asset_job("aggregates", selection=[key(a) for a in ("labels", "label_coverage", "training_set")]),
             dg.define_asset_job("policy", selection=[key("policy"), key("rollouts")]),
+            dg.define_asset_job("train", selection=[key("policy")]),
             dg.define_asset_job("report", selection=[dg.AssetKey(["benchmark", "report"])])]
     return dg.Definitions(assets=defs.assets, asset_checks=defs.asset_checks, sensors=defs.sensors, jobs=jobs,
                           resources={"settings": settings})
@@ -70,6 +72,7 @@ def run(tmp_path_factory):
                                             "dagster/asset_partition_range_end": keys[-1]})
         _run(d, "aggregates", instance)
         _run(d, "policy", instance, partition_key="tacit|1")
+        _run(d, "train", instance, partition_key="a1_dp3|1")  # A1: the 2,400-point camera cloud, no head
         report = _run(d, "report", instance)
     mp.undo()
     return settings, report, executed
@@ -120,6 +123,15 @@ def test_handover_tacit_has_two_heads_and_46d_actions(run):
     policy = load_policy(settings.layout().checkpoint_dir(TASK, settings.profile, "tacit", 1) / "checkpoint.pt")
     c = policy.config
     assert (c.arms, len(policy.heads), c.state_dim, c.action_dim, c.n_points, c.n_camera) == (2, 2, 46, 46, 2400, 600)
+
+
+def test_handover_a1_sees_2400_camera_points(run):
+    from policies.train import load_policy
+
+    settings, _, _ = run
+    policy = load_policy(settings.layout().checkpoint_dir(TASK, settings.profile, "a1_dp3", 1) / "checkpoint.pt")
+    c = policy.config
+    assert (c.arms, len(policy.heads), c.cloud_key, c.n_points, c.action_dim) == (2, 0, "dp3_point_cloud", 2400, 46)
 
 
 def test_handover_trial_logs_both_arms_its_stages_and_46d_actions(run):
