@@ -52,7 +52,7 @@ reproduce: env $(DAGSTER_HOME)/dagster.yaml
 curves: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan curves
 
-# the simulation benchmark: fruit and cube, A1, A2 and TACIT at seed 1, Tables IV and V (see README for its time)
+# the simulation benchmark: fruit, peg_grid, cube and handover, A1, A2 and TACIT at seed 1, Tables IV and V (see README for its time)
 sim: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan sim
 
