@@ -18,6 +18,7 @@ from tacit_pipeline.episodes.format import write_episode
 from tacit_pipeline.labels.training_set import read_labels_store
 
 from .factories import tree_digest
+from .group_runs import backfill_episodes, run_job
 from .label_factories import make_episode, schedule
 
 TASK = "ball"
@@ -44,18 +45,6 @@ def _defs(settings) -> dg.Definitions:
                           resources={"settings": settings})
 
 
-def _run(d: dg.Definitions, job: str, instance, **kw):
-    result = d.resolve_job_def(job).execute_in_process(instance=instance, **kw)
-    assert result.success
-    return result
-
-
-def _backfill(d, instance, keys):
-    """Every partition in one run, as `--partition-range first...last` (BackfillPolicy.single_run)."""
-    return _run(d, "episodes", instance, tags={"dagster/asset_partition_range_start": keys[0],
-                                                "dagster/asset_partition_range_end": keys[-1]})
-
-
 def _materialized_partitions(result) -> list[str]:
     return sorted(m.partition for m in result.asset_materializations_for_node(result.job_def.nodes[0].name))
 
@@ -78,11 +67,11 @@ def incremental(tmp_path_factory):
     settings = _settings(root, rec)
     d = _defs(settings)
     with dg.instance_for_test() as instance:
-        _run(d, "raw", instance)
+        run_job(d, "raw", instance)
         first = [f"e{i}" for i in range(5)]
         assert registered_episodes(instance, TASK) == first
-        assert _materialized_partitions(_backfill(d, instance, first)) == first
-        _run(d, "aggregates", instance)
+        assert _materialized_partitions(backfill_episodes(d, instance, first)) == first
+        run_job(d, "aggregates", instance)
         before = _partition_digests(root, first)
 
         write_episode(rec, _episode(5))  # a new recording lands in the watched directory
@@ -96,10 +85,10 @@ def incremental(tmp_path_factory):
         [request] = tick.run_requests
         assert request.partition_key == "e5" and list(request.asset_selection) == [KEY]
         instance.add_dynamic_partitions(add.partitions_def_name, add.partition_keys)  # what the daemon applies
-        one = _run(d, "episodes", instance, partition_key=request.partition_key)
+        one = run_job(d, "episodes", instance, partition_key=request.partition_key)
         assert _materialized_partitions(one) == ["e5"]
         after = _partition_digests(root, first)
-        aggregate = _run(d, "aggregates", instance)
+        aggregate = run_job(d, "aggregates", instance)
         with dg.build_sensor_context(instance=instance, resources={"settings": settings}, definitions=d) as ctx:
             again = sensor(ctx)  # nothing new on the next tick
     return dict(root=root, rec=rec, before=before, after=after, labels_md=_labels_metadata(aggregate), again=again)
@@ -126,8 +115,8 @@ def test_incremental_equals_from_scratch(incremental, tmp_path):
     shutil.copytree(incremental["rec"], rec)
     d = _defs(_settings(tmp_path / "data", rec))
     with dg.instance_for_test() as instance:
-        _run(d, "raw", instance)
-        md = _labels_metadata(_run(d, "aggregates", instance))
+        run_job(d, "raw", instance)
+        md = _labels_metadata(run_job(d, "aggregates", instance))
     assert md["reused_partitions"] == 0 and md["labelled_in_this_run"] == 6
     a_root, b_root = incremental["root"] / TASK, tmp_path / "data" / TASK
     a = zarr.open_group(str(a_root / "training_set.zarr"), mode="r")
@@ -158,8 +147,8 @@ def test_a_changed_raw_store_is_relabelled_not_reused(incremental, tmp_path):
     write_episode(rec, changed)
     d = _defs(_settings(root, rec))
     with dg.instance_for_test() as instance:
-        _run(d, "raw", instance)
-        md = _labels_metadata(_run(d, "aggregates", instance))
+        run_job(d, "raw", instance)
+        md = _labels_metadata(run_job(d, "aggregates", instance))
     assert md["reused_partitions"] == 5 and md["labelled_in_this_run"] == 1
     [e2] = [x for x in read_labels_store(root / TASK / "labels.zarr") if x.episode_id == "e2"]
     [stale] = read_labels_store(root / TASK / "episodes" / "e2" / "labels.zarr")
@@ -177,7 +166,7 @@ def test_a_set_with_two_crop_boxes_is_refused_naming_the_episode(tmp_path):
     settings = TacitSettings(root=str(tmp_path / "data"), recorded_dirs={TASK: str(rec)})  # no explicit crop
     d = _defs(settings)
     with dg.instance_for_test() as instance:
-        _run(d, "raw", instance)
+        run_job(d, "raw", instance)
         result = d.resolve_job_def("aggregates").execute_in_process(instance=instance, raise_on_error=False)
     assert not result.success
     [failure] = [e for e in result.all_events if e.event_type_value == "STEP_FAILURE"]

@@ -12,45 +12,20 @@ import pandas as pd
 import pytest
 import zarr
 
-from assets.definitions import defs
-from assets.episodes import EPISODE_PARTITIONS, registered_episodes
+from assets.episodes import registered_episodes
 from assets.resources import BENCHMARK_TASKS, TacitSettings
 from tacit_pipeline.labels.training_set import read_observation_record
 from tacit_pipeline.sim.env import SimEnv
+from tests.group_runs import backfill_episodes, group_defs, run_job, tiny_settings
 
 TASK = "handover"
-
-
-def _settings(base) -> TacitSettings:
-    return TacitSettings(root=str(base / "data"), reports_dir=str(base / "reports"), n_demos=2,
-                         camera_width=128, camera_height=72, expert_replay=False, train_max_steps=4,
-                         eval_sessions=1, eval_trials_per_placement=1, eval_max_placements=1, eval_horizon_s=1.0,
-                         eval_workers=1, demo_start_episodes=0)
-
-
-def _defs(settings) -> dg.Definitions:
-    key = lambda *a: dg.AssetKey([TASK, *a])  # noqa: E731
-    jobs = [dg.define_asset_job("raw", selection=[key("raw_demonstrations")]),
-            dg.define_asset_job("episodes", selection=[key("episode_labels")], partitions_def=EPISODE_PARTITIONS[TASK]),
-            dg.define_asset_job("aggregates", selection=[key(a) for a in ("labels", "label_coverage", "training_set")]),
-            dg.define_asset_job("policy", selection=[key("policy"), key("rollouts")]),
-            dg.define_asset_job("train", selection=[key("policy")]),
-            dg.define_asset_job("report", selection=[dg.AssetKey(["benchmark", "report"])])]
-    return dg.Definitions(assets=defs.assets, asset_checks=defs.asset_checks, sensors=defs.sensors, jobs=jobs,
-                          resources={"settings": settings})
-
-
-def _run(d, job, instance, **kw):
-    result = d.resolve_job_def(job).execute_in_process(instance=instance, **kw)
-    assert result.success
-    return result
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     base = tmp_path_factory.mktemp("handover")
-    settings = _settings(base)
-    d = _defs(settings)
+    settings = tiny_settings(base)
+    d = group_defs(TASK, settings, ("policy", "rollouts"))
     executed: list[tuple[int, ...]] = []  # the shape of every action the closed loop applies to the env
     step = SimEnv.step
 
@@ -64,16 +39,15 @@ def run(tmp_path_factory):
     mp.setattr(SimEnv, "step", recording_step)
     with dg.instance_for_test() as instance:
         SimEnv._recording_demo = True
-        _run(d, "raw", instance)
+        run_job(d, "raw", instance)
         SimEnv._recording_demo = False
         keys = registered_episodes(instance, TASK)
         assert len(keys) == 2
-        _run(d, "episodes", instance, tags={"dagster/asset_partition_range_start": keys[0],
-                                            "dagster/asset_partition_range_end": keys[-1]})
-        _run(d, "aggregates", instance)
-        _run(d, "policy", instance, partition_key="tacit|1")
-        _run(d, "train", instance, partition_key="a1_dp3|1")  # A1: the 2,400-point camera cloud, no head
-        report = _run(d, "report", instance)
+        backfill_episodes(d, instance, keys)
+        run_job(d, "aggregates", instance)
+        run_job(d, "policy", instance, partition_key="tacit|1")
+        run_job(d, "train", instance, partition_key="a1_dp3|1")  # A1: the 2,400-point camera cloud, no head
+        report = run_job(d, "report", instance)
     mp.undo()
     return settings, report, executed
 
