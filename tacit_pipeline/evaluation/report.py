@@ -54,6 +54,7 @@ MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",
                   ("fruit", "stage_orange_lifted"): "orange lifted", ("fruit", "stage_lime_lifted"): "lime lifted",
                   ("cube", "stage_cube1_lift_or_stack"): "lift 1 or stack", ("cube", "stage_cube1_stack"): "stack 1",
                   ("cube", "stage_cube2_lift_or_stack"): "lift 2 or stack"}
+TASK_NAMES = {"peg_grid": "Peg grid"}  # a task's name at the head of a table row; others: the capitalised key
 SIM_TASK_LABELS = {"fruit": "Fruit placement", "peg_grid": "Peg insertion", "cube": "Cube stack",
                    "handover": "Bimanual handover"}
 COVERAGE_COLUMNS = ("events", "events_per_demo", "retained", "total", "percent", "demos_covered",
@@ -131,8 +132,12 @@ def _measures(task: str, cfg: ReportConfig) -> tuple[str, ...]:
     return dict(cfg.control_measures).get(task, cfg.default_measures)
 
 
+def _task_name(task: str) -> str:
+    return TASK_NAMES.get(task, task.capitalize())
+
+
 def _measure_label(task: str, measure: str) -> str:
-    return f"{task.capitalize()} {MEASURE_LABELS.get((task, measure), MEASURE_LABELS.get(measure, measure))}"
+    return f"{_task_name(task)} {MEASURE_LABELS.get((task, measure), MEASURE_LABELS.get(measure, measure))}"
 
 
 # --------------------------------------------------------------------------- tables
@@ -149,7 +154,7 @@ def table_reach_success(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig(
             for p in cfg.main_policies:
                 c = _cell(s, task, p, cfg.primary_seed, m)
                 col.append(MISSING if c is None else f"{c[0]}/{c[1]}")
-            out[f"{task.capitalize()} {m}"] = col
+            out[f"{_task_name(task)} {m}"] = col
     return pd.DataFrame(out, index=pd.Index([_label(p) for p in cfg.main_policies], name="Policy"))
 
 
