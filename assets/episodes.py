@@ -17,6 +17,7 @@ The episode set of the task is the last raw manifest's episodes plus those the s
 registered since, sorted by name (``episode_set``).
 """
 import dataclasses
+import warnings
 from pathlib import Path
 
 import dagster as dg
@@ -146,6 +147,15 @@ def stored_labels(settings: TacitSettings, task: str, path: Path, digest: str) -
 def episode_labels_asset(task: str) -> dg.AssetsDefinition:
     part = EPISODE_PARTITIONS[task]
 
+    # Dagster 1.13 marks the asset decorator's backfill_policy parameter as beta and warns once per task on every
+    # load of the definitions (each CLI step, each run worker); the single-run backfill is what make run relies on,
+    # so that one warning is silenced here and only here
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=dg.BetaWarning, message=".*backfill_policy.*")
+        return _episode_labels_asset(task, part)
+
+
+def _episode_labels_asset(task: str, part: dg.DynamicPartitionsDefinition) -> dg.AssetsDefinition:
     @dg.asset(key=[task, "episode_labels"], deps=[dg.AssetKey([task, "raw_demonstrations"])], group_name=task,
               partitions_def=part, backfill_policy=dg.BackfillPolicy.single_run(), kinds={"zarr"},
               description="The TACIT label chain (§III-A) of one episode, one partition per episode store "
