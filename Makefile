@@ -68,8 +68,11 @@ postgres-server:
 	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq postgresql >/dev/null; }
 
 # lint first: a tree that ruff rejects does not get tested
+# the suite in TEST_WORKERS pytest-xdist processes, one test file per worker at a time (--dist loadfile keeps each
+# file's module fixtures, the end-to-end runs, in one process); 2: this machine's cores. TEST_WORKERS=0: one process
+TEST_WORKERS ?= 2
 test: lint postgres-server
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 bench: env
 	$(BIN)/python -m benchmarks.run
