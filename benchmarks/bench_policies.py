@@ -15,6 +15,9 @@ Figures:
                          2 torch threads (on this shared 2-core machine 1 thread is the regime
                          of ``make run``). torch.compile is not among them: on this CPU it took
                          about 3 min to compile an A1 step and ran it slower than eager.
+  arms_step            - one A1 and one TACIT training step (batch 16, one thread) for one arm
+                         beside two arms (the handover's 46-D, 600 + 1,800 points, A1 2,400,
+                         two heads), and the two-arm / one-arm ratio.
 Timed rounds alternate between the two policies; step cost is the minimum over rounds (the
 median is reported beside it), replan latency the median.
 
@@ -35,25 +38,28 @@ from policies.normalizer import fit_stats
 from tacit_pipeline.labels.targets import LabelConfig, gaussian_target
 
 
-def synthetic_batch(name: str, profile: str, batch_size: int, seed: int = 0) -> dict:
-    """A batch with the paper's cloud sizes (camera first, then tactile) and Gaussian targets."""
-    cfg = policy_config(name, profile, 1)
+def synthetic_batch(name: str, profile: str, batch_size: int, seed: int = 0, arms: int = 1) -> dict:
+    """A batch with the paper's cloud sizes (camera first, then each hand's tactile points), Gaussian targets
+    per hand and the policy config's A1 cloud (1,500 points for one arm, 2,400 for two)."""
+    cfg = policy_config(name, profile, arms)
     rng = np.random.default_rng(seed)
-    m, n_tac = cfg.n_camera, cfg.n_tactile_per_arm
+    m, n_tac = cfg.n_camera, cfg.n_tactile_per_arm * arms
+    n_dp3 = policy_config("a1_dp3", profile, arms).n_points
     cloud = np.zeros((batch_size, m + n_tac, 6), np.float32)
     cloud[:, :m, :3] = rng.uniform(-0.3, 0.3, (batch_size, m, 3)) + [0.5, 0.0, 0.1]
     cloud[:, :m, 4] = 1.0
     cloud[:, m:, :3] = rng.uniform(-0.05, 0.05, (batch_size, n_tac, 3)) + [0.4, 0.1, 0.2]
     cloud[:, m:, 3] = rng.uniform(0, 2, (batch_size, n_tac))
     cloud[:, m:, 5] = 1.0
-    target = gaussian_target(cloud[:, None, :m, :3], cloud[:, None, :1, :3], LabelConfig().sigma)
+    centres = cloud[:, None, :arms, :3].transpose(0, 2, 1, 3)  # (B, arms, 1, 3): one camera point per hand
+    target = gaussian_target(cloud[:, None, :m, :3], centres, LabelConfig().sigma)
     return {
         "obs": {"point_cloud": torch.as_tensor(cloud),
-                "dp3_point_cloud": torch.as_tensor(rng.uniform(-0.3, 0.3, (batch_size, 1500, 3)).astype(np.float32)),
-                "agent_pos": torch.as_tensor(rng.normal(size=(batch_size, 23)).astype(np.float32))},
-        "action": torch.as_tensor(rng.normal(size=(batch_size, cfg.horizon, 23)).astype(np.float32)),
+                "dp3_point_cloud": torch.as_tensor(rng.uniform(-0.3, 0.3, (batch_size, n_dp3, 3)).astype(np.float32)),
+                "agent_pos": torch.as_tensor(rng.normal(size=(batch_size, cfg.state_dim)).astype(np.float32))},
+        "action": torch.as_tensor(rng.normal(size=(batch_size, cfg.horizon, cfg.action_dim)).astype(np.float32)),
         "attn_target": torch.as_tensor(target.astype(np.float32)),
-        "attn_mask": torch.as_tensor(rng.random((batch_size, 1)) < 0.4),
+        "attn_mask": torch.as_tensor(rng.random((batch_size, arms)) < 0.4),
     }
 
 
@@ -188,6 +194,51 @@ def step_options(names: tuple[str, ...] = ("a1_dp3", "tacit"), options: tuple[st
     return out
 
 
+def arms_step_ms(names: tuple[str, ...] = ("a1_dp3", "tacit"), profile: str = "cpu", batch_size: int = 16,
+                 steps: int = 2, rounds: int = 5) -> dict:
+    """ms per training step (one torch thread, the regime of side-by-side steps) of each policy for one arm
+    (23-D, 600 + 900 points, A1 1,500) and two arms (46-D, 600 + 1,800, A1 2,400, two heads), rounds
+    interleaved; min and median over rounds and the two-arm / one-arm ratio of the mins. CPU only."""
+    threads0 = torch.get_num_threads()
+    runs = {}
+    for name in names:
+        for arms in (1, 2):
+            batch = synthetic_batch(name, profile, batch_size, arms=arms)
+            torch.manual_seed(0)
+            p = make_policy(name, profile, arms=arms)
+            p.set_normalizer(_stats(batch))
+            runs[(name, arms)] = (p, torch.optim.Adam(p.parameters(), lr=1e-4), batch)
+
+    def step(key, k: int) -> float:
+        p, opt, batch = runs[key]
+        g = torch.Generator().manual_seed(0)
+        t0 = time.perf_counter()
+        for _ in range(k):
+            loss = p.compute_loss(batch, generator=g)["loss"]
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        return (time.perf_counter() - t0) / k
+
+    torch.set_num_threads(1)
+    try:
+        for key in runs:
+            step(key, 1)  # warm-up
+        times = {key: [] for key in runs}
+        for r in range(rounds):
+            for key in (list(runs) if r % 2 == 0 else list(reversed(list(runs)))):
+                times[key].append(step(key, steps))
+    finally:
+        torch.set_num_threads(threads0)
+    out = {}
+    for name in names:
+        row = {f"arms{a}_{f}_ms": 1e3 * fn(times[(name, a)]) for a in (1, 2)
+               for f, fn in (("min", min), ("median", statistics.median))}
+        row["two_over_one_arm"] = min(times[(name, 2)]) / min(times[(name, 1)])
+        out[name] = row
+    return out
+
+
 def replan_ms(profile: str, device: torch.device, reps: int = 10, name: str = "tacit") -> float:
     """Median milliseconds of one ``predict_action`` (encode + DDIM steps) at batch 1."""
     batch = synthetic_batch(name, profile, 1)
@@ -226,6 +277,7 @@ def run(profile: str = "cpu", device: str = "auto", paper_reps: int = 3) -> dict
         result["replan_ms_paper"] = replan_ms("paper", dev, reps=paper_reps)
     if dev.type == "cpu":
         result["step_options"] = step_options(profile=profile)
+        result["arms_step"] = arms_step_ms(profile=profile)
     print(f"policies on {result['device']} ({result['threads']} threads), profile {profile}, batch {bs}:")
     for k, v in result["train_samples_per_s"].items():
         print(f"  train {k:<14} {v:8.1f} samples/s  ({sec[k] * 1e3:.1f} ms/step min, "
@@ -242,6 +294,12 @@ def run(profile: str = "cpu", device: str = "auto", paper_reps: int = 3) -> dict
                   f"x{r.get('speedup_min', 1):.2f} min-based x{r.get('speedup_median', 1):.2f} median-based  "
                   f"loss rel diff {r.get('loss_rel_diff', 0):.1e}"
                   f"  ({r['threads']} thread{'s' if r['threads'] > 1 else ''})")
+    if "arms_step" in result:
+        print(f"  one arm vs two arms (handover), batch {bs}, 1 thread:")
+        for name, r in result["arms_step"].items():
+            print(f"    {name:<10} one arm {r['arms1_min_ms']:7.1f} ms min {r['arms1_median_ms']:7.1f} median  "
+                  f"two arms {r['arms2_min_ms']:7.1f} ms min {r['arms2_median_ms']:7.1f} median  "
+                  f"x{r['two_over_one_arm']:.2f} min-based")
     return result
 
 
