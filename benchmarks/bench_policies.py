@@ -29,6 +29,7 @@ import argparse
 import statistics
 import sys
 import time
+from typing import Callable
 
 import numpy as np
 import torch
@@ -79,6 +80,24 @@ def _to(batch: dict, device: torch.device) -> dict:
     return {k: (_to(v, device) if isinstance(v, dict) else v.to(device)) for k, v in batch.items()}
 
 
+CPU = torch.device("cpu")
+
+
+def timed_steps(p, opt, batch: dict, k: int, device: torch.device = CPU) -> float:
+    """Seconds per training step (loss, backward, Adam step) over ``k`` steps of policy ``p`` on ``batch``,
+    the diffusion noise seeded alike for every policy."""
+    g = torch.Generator(device=device).manual_seed(0)
+    _sync(device)
+    t0 = time.perf_counter()
+    for _ in range(k):
+        loss = p.compute_loss(batch, generator=g)["loss"]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    _sync(device)
+    return (time.perf_counter() - t0) / k
+
+
 def train_step_seconds(names: tuple[str, ...], profile: str, device: torch.device, batch_size: int = 16,
                        steps: int = 2, rounds: int = 15) -> dict[str, dict[str, float]]:
     """Seconds per training step of each policy (min and median over rounds), rounds
@@ -96,17 +115,7 @@ def train_step_seconds(names: tuple[str, ...], profile: str, device: torch.devic
         runs[name] = (p, opt)
 
     def step(name: str, k: int) -> float:
-        p, opt = runs[name]
-        g = torch.Generator(device=device).manual_seed(0)
-        _sync(device)
-        t0 = time.perf_counter()
-        for _ in range(k):
-            loss = p.compute_loss(batch, generator=g)["loss"]
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-        _sync(device)
-        return (time.perf_counter() - t0) / k
+        return timed_steps(*runs[name], batch, k, device)
 
     for name in names:
         step(name, 2)  # warm-up
@@ -116,6 +125,23 @@ def train_step_seconds(names: tuple[str, ...], profile: str, device: torch.devic
         for name in order:
             times[name].append(step(name, steps))
     return {name: {"min": min(v), "median": statistics.median(v)} for name, v in times.items()}
+
+
+def interleaved_times(keys: list, step: Callable, steps: int, rounds: int) -> dict:
+    """Seconds per step of each key over ``rounds`` rounds, the keys' order alternating between rounds (so a
+    drift of the shared machine's load falls on every key alike), after one warm-up step each; the torch
+    thread count is restored afterwards (``step`` may set its own)."""
+    threads0 = torch.get_num_threads()
+    try:
+        for key in keys:
+            step(key, 1)  # warm-up (the same for every key, so loss sequences stay comparable)
+        times = {key: [] for key in keys}
+        for r in range(rounds):
+            for key in (keys if r % 2 == 0 else list(reversed(keys))):
+                times[key].append(step(key, steps))
+    finally:
+        torch.set_num_threads(threads0)
+    return times
 
 
 # name -> (PolicyConfig changes, bf16 autocast, torch threads); "baseline" is the eager fp32 step
@@ -150,7 +176,6 @@ def step_options(names: tuple[str, ...] = ("a1_dp3", "tacit"), options: tuple[st
             p = VisuotactileDiffusionPolicy(dataclasses.replace(policy_config(name, profile, 1), **changes))
             p.set_normalizer(stats)
             runs[(name, opt_name)] = (p, torch.optim.Adam(p.parameters(), lr=1e-4), [])
-    threads0 = torch.get_num_threads()
 
     def step(key, k: int) -> float:
         p, opt, losses = runs[key]
@@ -167,15 +192,7 @@ def step_options(names: tuple[str, ...] = ("a1_dp3", "tacit"), options: tuple[st
             losses.append(float(loss.detach()))
         return (time.perf_counter() - t0) / k
 
-    try:
-        for key in runs:
-            step(key, 1)  # warm-up (same for every option, so the loss sequences stay comparable)
-        times = {key: [] for key in runs}
-        for r in range(rounds):
-            for key in (list(runs) if r % 2 == 0 else list(reversed(list(runs)))):
-                times[key].append(step(key, steps))
-    finally:
-        torch.set_num_threads(threads0)
+    times = interleaved_times(list(runs), step, steps, rounds)
     out = {}
     for name in names:
         base = times[(name, "baseline")] if (name, "baseline") in times else None
@@ -199,7 +216,6 @@ def arms_step_ms(names: tuple[str, ...] = ("a1_dp3", "tacit"), profile: str = "c
     """ms per training step (one torch thread, the regime of side-by-side steps) of each policy for one arm
     (23-D, 600 + 900 points, A1 1,500) and two arms (46-D, 600 + 1,800, A1 2,400, two heads), rounds
     interleaved; min and median over rounds and the two-arm / one-arm ratio of the mins. CPU only."""
-    threads0 = torch.get_num_threads()
     runs = {}
     for name in names:
         for arms in (1, 2):
@@ -210,26 +226,10 @@ def arms_step_ms(names: tuple[str, ...] = ("a1_dp3", "tacit"), profile: str = "c
             runs[(name, arms)] = (p, torch.optim.Adam(p.parameters(), lr=1e-4), batch)
 
     def step(key, k: int) -> float:
-        p, opt, batch = runs[key]
-        g = torch.Generator().manual_seed(0)
-        t0 = time.perf_counter()
-        for _ in range(k):
-            loss = p.compute_loss(batch, generator=g)["loss"]
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-        return (time.perf_counter() - t0) / k
+        torch.set_num_threads(1)
+        return timed_steps(*runs[key], k)
 
-    torch.set_num_threads(1)
-    try:
-        for key in runs:
-            step(key, 1)  # warm-up
-        times = {key: [] for key in runs}
-        for r in range(rounds):
-            for key in (list(runs) if r % 2 == 0 else list(reversed(list(runs)))):
-                times[key].append(step(key, steps))
-    finally:
-        torch.set_num_threads(threads0)
+    times = interleaved_times(list(runs), step, steps, rounds)
     out = {}
     for name in names:
         row = {f"arms{a}_{f}_ms": 1e3 * fn(times[(name, a)]) for a in (1, 2)
