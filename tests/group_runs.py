@@ -17,7 +17,8 @@ def tiny_settings(base) -> TacitSettings:
                          eval_workers=1, demo_start_episodes=0)
 
 
-def group_defs(task: str, settings: TacitSettings, policy_assets: tuple[str, ...]) -> dg.Definitions:
+def group_defs(task: str, settings: TacitSettings,
+               policy_assets: tuple[str, ...] = ("policy", "rollouts")) -> dg.Definitions:
     """The code location's assets with the jobs ``raw``, ``episodes`` (the task's episode partitions),
     ``aggregates`` (labels, coverage, training set), ``policy`` (``policy_assets`` of the task), ``train``
     (the policy alone) and ``report`` (the cross-task ``benchmark/report``)."""

@@ -11,19 +11,17 @@ import pandas as pd
 import pytest
 import zarr
 
-from assets.definitions import defs
 from assets.episodes import EPISODE_PARTITIONS, registered_episodes
 from assets.resources import TacitSettings
 from tacit_pipeline.episodes.format import write_episode
 from tacit_pipeline.labels.training_set import read_labels_store
 
 from .factories import tree_digest
-from .group_runs import backfill_episodes, run_job
+from .group_runs import backfill_episodes, group_defs, run_job
 from .label_factories import make_episode, schedule
 
 TASK = "ball"
 KEY = dg.AssetKey([TASK, "episode_labels"])
-AGGREGATES = ("labels", "label_coverage", "training_set")
 
 
 def _episode(i: int):
@@ -35,14 +33,6 @@ def _settings(root, recorded) -> TacitSettings:
     # the synthetic scene sits around the world origin: a box that keeps it
     return TacitSettings(root=str(root), recorded_dirs={TASK: str(recorded)},
                          crop_min=[-1.0, -1.0, -0.1], crop_max=[1.5, 1.0, 1.5])
-
-
-def _defs(settings) -> dg.Definitions:
-    jobs = [dg.define_asset_job("raw", selection=[dg.AssetKey([TASK, "raw_demonstrations"])]),
-            dg.define_asset_job("episodes", selection=[KEY], partitions_def=EPISODE_PARTITIONS[TASK]),
-            dg.define_asset_job("aggregates", selection=[dg.AssetKey([TASK, a]) for a in AGGREGATES])]
-    return dg.Definitions(assets=defs.assets, asset_checks=defs.asset_checks, sensors=defs.sensors, jobs=jobs,
-                          resources={"settings": settings})
 
 
 def _materialized_partitions(result) -> list[str]:
@@ -65,7 +55,7 @@ def incremental(tmp_path_factory):
     for i in range(5):
         write_episode(rec, _episode(i))
     settings = _settings(root, rec)
-    d = _defs(settings)
+    d = group_defs(TASK, settings)
     with dg.instance_for_test() as instance:
         run_job(d, "raw", instance)
         first = [f"e{i}" for i in range(5)]
@@ -113,7 +103,7 @@ def test_incremental_equals_from_scratch(incremental, tmp_path):
     them itself) give the same label store, coverage and training-set arrays."""
     rec = tmp_path / "recorded"
     shutil.copytree(incremental["rec"], rec)
-    d = _defs(_settings(tmp_path / "data", rec))
+    d = group_defs(TASK, _settings(tmp_path / "data", rec))
     with dg.instance_for_test() as instance:
         run_job(d, "raw", instance)
         md = _labels_metadata(run_job(d, "aggregates", instance))
@@ -145,7 +135,7 @@ def test_a_changed_raw_store_is_relabelled_not_reused(incremental, tmp_path):
     changed.episode_id = "e2"
     shutil.rmtree(rec / "e2.zarr")
     write_episode(rec, changed)
-    d = _defs(_settings(root, rec))
+    d = group_defs(TASK, _settings(root, rec))
     with dg.instance_for_test() as instance:
         run_job(d, "raw", instance)
         md = _labels_metadata(run_job(d, "aggregates", instance))
@@ -164,7 +154,7 @@ def test_a_set_with_two_crop_boxes_is_refused_naming_the_episode(tmp_path):
         ep.attrs.update(workspace_min=[xmin, -1.0, -0.1], workspace_max=[1.5, 1.0, 1.5])
         write_episode(rec, ep)
     settings = TacitSettings(root=str(tmp_path / "data"), recorded_dirs={TASK: str(rec)})  # no explicit crop
-    d = _defs(settings)
+    d = group_defs(TASK, settings)
     with dg.instance_for_test() as instance:
         run_job(d, "raw", instance)
         result = d.resolve_job_def("aggregates").execute_in_process(instance=instance, raise_on_error=False)

@@ -25,7 +25,7 @@ TASK = "handover"
 def run(tmp_path_factory):
     base = tmp_path_factory.mktemp("handover")
     settings = tiny_settings(base)
-    d = group_defs(TASK, settings, ("policy", "rollouts"))
+    d = group_defs(TASK, settings)
     executed: list[tuple[int, ...]] = []  # the shape of every action the closed loop applies to the env
     step = SimEnv.step
 
