@@ -117,13 +117,7 @@ def train_step_seconds(names: tuple[str, ...], profile: str, device: torch.devic
     def step(name: str, k: int) -> float:
         return timed_steps(*runs[name], batch, k, device)
 
-    for name in names:
-        step(name, 2)  # warm-up
-    times = {name: [] for name in names}
-    for r in range(rounds):
-        order = names if r % 2 == 0 else tuple(reversed(names))
-        for name in order:
-            times[name].append(step(name, steps))
+    times = interleaved_times(list(names), step, steps, rounds)
     return {name: {"min": min(v), "median": statistics.median(v)} for name, v in times.items()}
 
 
