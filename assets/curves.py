@@ -54,7 +54,7 @@ def curves_asset(task: str) -> dg.AssetsDefinition:
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         policy = context.partition_key
         out = curve_dir(settings, task, policy)
-        cfg = train_config(settings, settings.curve_val_episodes)  # its budget: learning_curve's largest
+        cfg = train_config(settings, settings.curve_val_episodes, budget=max(settings.curve_budgets))
         rc = curve_rollout_config(settings, task)
         cl = ClosedLoopConfig(workers=settings.eval_workers, rollout=rc, sim=sim_config(settings),
                               observation=observation_config(settings, task))

@@ -64,6 +64,9 @@ class TacitSettings(dg.ConfigurableResource):
     # (labels.contact.task_event_config: 5 for ball/peg and recorded data, 20 for fruit/cube; SPEC §3)
     theta_on: float | None = None
     train_max_steps: int = int(os.environ.get("TACIT_TRAIN_MAX_STEPS", "0"))  # 0: the profile's budget
+    # the LR schedule's horizon in steps, every run alike (policies.config.with_budget); 0: the profile's, stretched
+    # to a larger budget (a policy's train_max_steps, a learning curve's largest); > 0: fixed, a budget past it refused
+    train_lr_schedule_steps: int = int(os.environ.get("TACIT_LR_SCHEDULE_STEPS", "0"))
     train_checkpoint_every: int = int(os.environ.get("TACIT_TRAIN_CHECKPOINT_EVERY", "0"))  # steps; 0: the profile's
     # ignore a checkpoint of other settings and train from step 0
     train_restart: bool = os.environ.get("TACIT_TRAIN_RESTART", "0").lower() in ("1", "true", "yes")

@@ -5,7 +5,7 @@ from pathlib import Path
 import dagster as dg
 import pandas as pd
 
-from policies.config import POLICY_NAMES, TrainConfig, profile_config
+from policies.config import POLICY_NAMES, TrainConfig, profile_config, with_budget
 from policies.train import plot_loss_curve, train
 
 from .compute import GPU_POOL, GPU_STEP_TAGS
@@ -25,21 +25,24 @@ def partition_policy_seed(context) -> tuple[str, int]:
     return keys["policy"], int(keys["seed"])
 
 
-def train_config(settings: TacitSettings, val_episodes: int) -> TrainConfig:
+def train_config(settings: TacitSettings, val_episodes: int, budget: int | None = None) -> TrainConfig:
     """The profile's training config with this run's settings applied: the one place where the policy
     and learning-curve assets build it, so that both train every policy alike. ``val_episodes``
-    whole demonstrations are held out for validation figures (0: none)."""
+    whole demonstrations are held out for validation figures (0: none). ``budget``: the run's step
+    budget (the learning curve's largest); None: ``train_max_steps``, else the profile's. Budget and
+    schedule horizon follow ``policies.config.with_budget`` (a budget past a fixed
+    ``train_lr_schedule_steps`` is refused in one line)."""
     cfg = profile_config(settings.profile)
     changes: dict = {"state_noise_std": settings.train_state_noise_std, "state_dropout": settings.train_state_dropout}
-    if settings.train_max_steps > 0:
-        changes["max_steps"] = settings.train_max_steps
     if settings.train_checkpoint_every > 0:
         changes["checkpoint_every"] = settings.train_checkpoint_every
     if settings.action_frame:
         changes["policy"] = dataclasses.replace(cfg.policy, action_frame=settings.action_frame).validate()
     if val_episodes > 0:  # validation figures beside the training loss (issue 8)
         changes.update(val_episodes=val_episodes, val_every=settings.val_every)
-    return dataclasses.replace(cfg, **changes).validate()
+    if budget is None and settings.train_max_steps > 0:
+        budget = settings.train_max_steps
+    return with_budget(dataclasses.replace(cfg, **changes), budget, settings.train_lr_schedule_steps)
 
 
 def checkpoint_dir(settings: TacitSettings, task: str, policy: str, seed: int) -> Path:

@@ -165,7 +165,8 @@ class TrainConfig:
     lr_schedule: str = "constant"  # paper names none; DP3: "cosine" with warm-up
     lr_warmup_steps: int = 0  # linear warm-up from 0 (DP3: 500)
     lr_schedule_steps: int = 0  # cosine horizon in steps; 0: the profile's epochs x batches_per_epoch.
-    #   Never derived from max_steps, so extending a run's budget keeps its schedule (resume stays exact).
+    #   Never derived from max_steps here; ``with_budget`` applies the one rule that settings use (a budget
+    #   past a fixed horizon is refused, one past the profile's stretches it).
     epochs: int = 3000  # paper
     batches_per_epoch: int = 500  # paper
     use_ema: bool = True  # DP3 / diffusion_policy EMAModel
@@ -209,7 +210,34 @@ class TrainConfig:
             raise ValueError("train config: val_episodes / val_every: expected >= 0, val_windows >= 1")
         if any(s < 1 for s in self.snapshot_steps):
             raise ValueError(f"train config: snapshot_steps {self.snapshot_steps}: expected steps >= 1")
+        if self.lr_schedule != "constant" and self.total_steps > self.schedule_steps:
+            raise ValueError(f"train config: budget {self.total_steps} steps: expected <= the {self.lr_schedule} "
+                             f"schedule's horizon {self.schedule_steps} (past it the learning rate is 0; set "
+                             f"lr_schedule_steps, TACIT_LR_SCHEDULE_STEPS)")
         return self
+
+
+def with_budget(cfg: TrainConfig, budget: int | None, horizon: int = 0) -> TrainConfig:
+    """The run's step budget and LR-schedule horizon, one rule for every run (ours; the paper trains
+    3,000 epochs on a constant rate).
+
+    ``horizon`` > 0 fixes the schedule's horizon: a budget past it is refused in one line
+    (``TrainConfig.validate``) rather than trained at learning rate 0. ``horizon`` 0: the profile's
+    horizon, stretched to the budget when the budget is larger, so that a longer run decays over
+    its whole length; a budget within the profile's horizon keeps it (the ``cpu`` profile trains
+    2,000 steps of a 4,000-step cosine). ``budget`` None: the profile's own budget.
+    """
+    if horizon < 0 or (budget is not None and budget < 1):
+        raise ValueError(f"train config: budget {budget} / lr_schedule_steps {horizon}: expected steps >= 1 / >= 0")
+    changes: dict = {}
+    if budget is not None:
+        changes["max_steps"] = int(budget)
+    steps = int(budget) if budget is not None else cfg.total_steps
+    if horizon > 0:
+        changes["lr_schedule_steps"] = int(horizon)
+    elif cfg.lr_schedule != "constant" and steps > cfg.schedule_steps:
+        changes["lr_schedule_steps"] = steps
+    return dataclasses.replace(cfg, **changes).validate()
 
 
 def _paper() -> TrainConfig:

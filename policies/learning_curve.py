@@ -67,6 +67,7 @@ def learning_curve(policy_name: str, training_set_path, out_dir, task: str, budg
     if not budgets or budgets[0] < 1:
         raise ValueError(f"learning curve {policy_name}: setting 'budgets' {budgets}: expected steps >= 1")
     # one schedule for the whole run: its horizon is the largest budget unless the config fixes one
+    # (the assets pass a config that ``with_budget`` already fitted to the largest budget)
     cfg = dataclasses.replace(train_config, max_steps=budgets[-1], snapshot_steps=budgets,
                               lr_schedule_steps=train_config.lr_schedule_steps or budgets[-1])
     if budgets[-1] > cfg.lr_schedule_steps and cfg.lr_schedule != "constant":

@@ -27,3 +27,29 @@ def test_train_config_defaults_leave_the_profile_alone():
 def test_train_config_refuses_a_bad_augmentation():
     with pytest.raises(ValueError, match="state_dropout"):
         train_config(TacitSettings(root="/nonexistent", train_state_dropout=1.5), val_episodes=0)
+
+
+def test_a_budget_past_the_profile_horizon_stretches_the_schedule():
+    # one rule for the policy and curve assets (policies.config.with_budget): never trained at learning rate 0
+    base = profile_config("cpu")
+    assert (base.total_steps, base.schedule_steps) == (2000, 4000)
+    s = TacitSettings(root="/nonexistent", train_max_steps=8000)
+    cfg = train_config(s, val_episodes=0)
+    assert (cfg.total_steps, cfg.schedule_steps) == (8000, 8000)
+    # a learning curve's largest budget is the run's budget
+    curve = train_config(TacitSettings(root="/nonexistent"), val_episodes=0, budget=8000)
+    assert (curve.total_steps, curve.schedule_steps) == (8000, 8000)
+    # within the profile's horizon the profile's schedule is kept (the cpu profile's 2,000 of a 4,000-step cosine)
+    assert train_config(TacitSettings(root="/nonexistent"), val_episodes=0, budget=4000).schedule_steps == 4000
+
+
+def test_a_budget_past_a_fixed_horizon_is_refused_in_one_line():
+    s = TacitSettings(root="/nonexistent", train_max_steps=8000, train_lr_schedule_steps=4000)
+    with pytest.raises(ValueError, match=r"budget 8000 steps: expected <= the cosine schedule's horizon 4000") as e:
+        train_config(s, val_episodes=0)
+    assert "\n" not in str(e.value)
+    with pytest.raises(ValueError, match="horizon 4000"):
+        train_config(TacitSettings(root="/nonexistent", train_lr_schedule_steps=4000), val_episodes=0, budget=8000)
+    # a fixed horizon at or past the budget is used as given
+    cfg = train_config(TacitSettings(root="/nonexistent", train_lr_schedule_steps=6000), val_episodes=0, budget=5000)
+    assert (cfg.total_steps, cfg.schedule_steps) == (5000, 6000)
