@@ -1,0 +1,370 @@
+"""Per-trial summaries that accumulate across runs and machines (ours; docs/results-store.md).
+
+Every finished closed-loop run of one (task, policy, training seed, split) is stored under
+``<reports_dir>/<task>/trials/`` as one directory ``<policy>__seed<k>__<split>__<digest>/``:
+
+* ``trials.csv``: one row per trial, the columns of ``metrics.summarise_trials`` (whatever it
+  returns; the trial keys task, split, policy, seed, trial among them), no per-step data;
+* ``run.json``: the run's key, its trial design (placements, trials per placement, evaluation
+  seeds, horizon, control rate, actions per policy call), its settings (profile, training budget
+  and schedule horizon of the checkpoint, digests of its training and observation configs, the
+  simulator settings), ``digest`` (of design and settings: the directory name's last part), the
+  provenance (``common.provenance``: commit, dirty tree, CPU, torch, date), a ``run_id`` and the
+  kind of every CSV column, so that a read gives back the dtypes that were written.
+
+The directory is written aside and renamed into place (``atomic.atomic_dir_write``): a later
+run of the same key and settings replaces it whole, a failed write leaves the earlier one, and a
+run of another design or other settings has another digest, hence its own directory.
+
+Reports read every stored summary (``read_store``) and pick one per report cell
+(``select_sources``): the no-pooling rule. A cell is a (task, split, policy, seed); summaries of
+different settings are never pooled into one cell. Where several exist, the one with the most
+trials is shown, then the newest; the others are listed as shadowed and the cell is marked.
+A per-step log of this machine whose run has no stored summary is summarised and used only for a
+cell that has no stored summary at all.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import os
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from tacit_pipeline.common.atomic import atomic_dir_write, ensure_dir_store
+from tacit_pipeline.evaluation.metrics import summarise_trials
+
+STORE_FORMAT = "tacit-trial-summary-v1"
+KEY_FIELDS = ("task", "policy", "seed", "split")
+CELL_FIELDS = ("task", "split", "policy", "seed")
+SUMMARY_FILE = "trials.csv"
+RECORD_FILE = "run.json"
+RECORD_FIELDS = ("format", "key", "digest", "design", "settings", "provenance", "run_id", "trials", "columns")
+KINDS = ("bool", "int", "float", "str")
+RUN_ID_COLUMN = "run_id"  # the per-step log's column naming the run whose summary was stored
+SOURCE_COLUMN = "source"  # the selected summaries' column naming where each trial came from
+LOCAL_LABEL = "local log "  # source prefix of a per-step log without a stored summary
+
+
+@dataclass(frozen=True)
+class StoreConfig:
+    """The store's layout."""
+
+    directory: str = "trials"  # under <reports_dir>/<task>/
+    separator: str = "__"  # between the parts of an entry's name
+    digest_chars: int = 8  # hex characters of the design/settings digest in the name
+    run_id_chars: int = 12
+
+
+def store_dir(reports_dir: str | os.PathLike, task: str, config: StoreConfig = StoreConfig()) -> Path:
+    """``<reports_dir>/<task>/trials``."""
+    return Path(reports_dir) / task / config.directory
+
+
+def record_digest(obj, chars: int = StoreConfig.digest_chars) -> str:
+    """First ``chars`` hex digits of the SHA-256 of ``obj`` as canonical JSON (sorted keys)."""
+    text = json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:chars]
+
+
+def design_record(rollout) -> dict:
+    """The trial design of a ``rollout.RolloutConfig`` as the closed loop ran it (its task's control
+    rate, the split's placements and the checkpoint's actions per call already applied)."""
+    steps = getattr(rollout, "n_action_steps", None)
+    return {"placements": [int(p) for p in rollout.placements],
+            "trials_per_placement": int(rollout.trials_per_placement),
+            "session_seeds": [int(s) for s in rollout.session_seeds],
+            "horizon_s": float(rollout.horizon_s), "control_rate_hz": float(rollout.fps),
+            "n_action_steps": None if steps is None else int(steps)}
+
+
+def settings_digest(design: dict, settings: dict, config: StoreConfig = StoreConfig()) -> str:
+    """The digest that separates runs of different design or settings (the entry name's last part)."""
+    return record_digest({"design": design, "settings": settings}, config.digest_chars)
+
+
+def entry_name(policy: str, seed: int, split: str, digest: str, config: StoreConfig = StoreConfig()) -> str:
+    """``<policy>__seed<k>__<split>__<digest>``."""
+    return config.separator.join([str(policy), f"seed{int(seed)}", str(split), str(digest)])
+
+
+def new_run_id(config: StoreConfig = StoreConfig()) -> str:
+    return uuid.uuid4().hex[: config.run_id_chars]
+
+
+def column_kind(series: pd.Series) -> str:
+    """How a summary column is written and read back: bool, int, float or str."""
+    if pd.api.types.is_bool_dtype(series):
+        return "bool"
+    if pd.api.types.is_integer_dtype(series):
+        return "int"
+    if pd.api.types.is_float_dtype(series):
+        return "float"
+    return "str"
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def write_summary(reports_dir: str | os.PathLike, summary: pd.DataFrame, *, task: str, policy: str, seed: int,
+                  split: str, design: dict, settings: dict, provenance: dict | None, run_id: str | None = None,
+                  config: StoreConfig = StoreConfig()) -> Path:
+    """Store one run's per-trial ``summary`` (``metrics.summarise_trials`` of its log) with what
+    produced it; returns the entry directory. A summary row of another key is refused (one line)."""
+    key = {"task": str(task), "policy": str(policy), "seed": int(seed), "split": str(split)}
+    what = f"trial summary {task}/{policy}/seed{seed}/{split}"
+    if summary is None or summary.empty:
+        raise ValueError(f"{what}: expected at least one trial, got none")
+    df = summary.reset_index(drop=True).copy()
+    for i, (name, value) in enumerate(key.items()):
+        if name not in df.columns:
+            df.insert(min(i, len(df.columns)), name, value)
+        elif not (df[name].astype(str) == str(value)).all():
+            bad = df.loc[df[name].astype(str) != str(value), name].iloc[0]
+            raise ValueError(f"{what}: field '{name}': expected {value!r} in every row, got {bad!r}")
+    digest = settings_digest(design, settings, config)
+    record = {"format": STORE_FORMAT, "key": key, "digest": digest, "design": design, "settings": settings,
+              "provenance": provenance, "run_id": run_id or new_run_id(config), "trials": int(len(df)),
+              "columns": {str(c): column_kind(df[c]) for c in df.columns}}
+    csv = df.to_csv(index=False).encode()
+    js = (json.dumps(record, indent=1, sort_keys=True, default=str) + "\n").encode()
+
+    def write(tmp: Path) -> None:
+        tmp.mkdir(parents=True)
+        (tmp / SUMMARY_FILE).write_bytes(csv)
+        (tmp / RECORD_FILE).write_bytes(js)
+
+    target = store_dir(reports_dir, task, config) / entry_name(policy, seed, split, digest, config)
+    return atomic_dir_write(target, write)
+
+
+# --------------------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True)
+class StoredSummary:
+    """One run's per-trial summary and its record (``provenance`` None: a local log, none recorded)."""
+
+    source: str  # where it came from, as the report names it
+    record: dict
+    trials: pd.DataFrame
+    local: bool = False  # a per-step log of this machine with no stored summary (``unstored_logs``)
+
+    @property
+    def cell(self) -> tuple:
+        k = self.record["key"]
+        return tuple(k[f] for f in CELL_FIELDS)
+
+    @property
+    def date(self) -> str:
+        return str((self.record.get("provenance") or {}).get("date") or "")
+
+
+def _bad(path: Path, field: str, expected: str, got) -> ValueError:
+    text = repr(got)
+    return ValueError(f"trial summary {path}: field '{field}': expected {expected}, got "
+                      f"{text[:60] + '...' if len(text) > 60 else text}")
+
+
+def _parse(values: pd.Series, kind: str, path: Path, column: str) -> pd.Series:
+    """The CSV text of one column as ``kind``; a value that is not one is a one-line error."""
+    if kind == "bool":
+        table = {"True": True, "False": False, "true": True, "false": False}
+        bad = ~values.isin(list(table))
+        if bad.any():
+            i = int(bad.to_numpy().nonzero()[0][0])
+            raise _bad(path, column, f"True or False (row {i + 1})", values.iloc[i])
+        return values.map(table).astype(bool)
+    if kind in ("int", "float"):
+        num = pd.to_numeric(values.where(values != "", None), errors="coerce")
+        bad = num.isna() & (values != "") if kind == "float" else num.isna()
+        if not bad.any() and kind == "int":
+            bad = num != num.round()
+        if bad.any():
+            i = int(bad.to_numpy().nonzero()[0][0])
+            raise _bad(path, column, f"{'an integer' if kind == 'int' else 'a number or empty'} (row {i + 1})",
+                       values.iloc[i])
+        return num.astype("int64") if kind == "int" else num.astype("float64")
+    return values.astype(object).astype(str)
+
+
+def _check_record(rec, path: Path, name: str | None, task: str | None, config: StoreConfig) -> dict:
+    if not isinstance(rec, dict):
+        raise _bad(path, "record", "a JSON object", type(rec).__name__)
+    for f in RECORD_FIELDS:
+        if f not in rec:
+            raise _bad(path, f, f"the field (a {STORE_FORMAT} record has {', '.join(RECORD_FIELDS)})", "nothing")
+    if rec["format"] != STORE_FORMAT:
+        raise _bad(path, "format", repr(STORE_FORMAT), rec["format"])
+    key = rec["key"]
+    if not isinstance(key, dict) or any(f not in key for f in KEY_FIELDS):
+        raise _bad(path, "key", f"an object with {', '.join(KEY_FIELDS)}", key)
+    if not isinstance(key["seed"], int) or isinstance(key["seed"], bool):
+        raise _bad(path, "key.seed", "an integer training seed", key["seed"])
+    if task is not None and key["task"] != task:
+        raise _bad(path, "key.task", f"{task!r} (the task directory it lies in)", key["task"])
+    if not isinstance(rec["design"], dict) or not isinstance(rec["settings"], dict):
+        raise _bad(path, "design", "objects 'design' and 'settings'", type(rec["design"]).__name__)
+    digest = settings_digest(rec["design"], rec["settings"], config)
+    if rec["digest"] != digest:
+        raise _bad(path, "digest", f"{digest!r} (the digest of its design and settings)", rec["digest"])
+    if name is not None and name != entry_name(key["policy"], key["seed"], key["split"], digest, config):
+        raise _bad(path, "key", f"the directory name {name!r} to be "
+                   f"{entry_name(key['policy'], key['seed'], key['split'], digest, config)!r}", key)
+    cols = rec["columns"]
+    if not isinstance(cols, dict) or not cols or any(k not in KINDS for k in cols.values()):
+        raise _bad(path, "columns", f"an object column -> one of {', '.join(KINDS)}", cols)
+    if not isinstance(rec["trials"], int) or rec["trials"] < 1:
+        raise _bad(path, "trials", "a positive number of trials", rec["trials"])
+    return rec
+
+
+def read_summary(entry: str | os.PathLike, label: str | None = None, task: str | None = None,
+                 config: StoreConfig = StoreConfig()) -> StoredSummary:
+    """One stored run (an entry directory of ``write_summary``), dtypes as written. Anything
+    malformed is a ValueError of one line naming the file, the field and what was expected."""
+    entry = ensure_dir_store(entry)
+    rec_path, csv_path = entry / RECORD_FILE, entry / SUMMARY_FILE
+    for p in (rec_path, csv_path):
+        if not p.is_file():
+            raise _bad(p, "file", f"{p.name} in every entry of the store", "no such file")
+    try:
+        rec = json.loads(rec_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise _bad(rec_path, "record", "JSON", f"{type(exc).__name__} at {getattr(exc, 'pos', '?')}") from None
+    rec = _check_record(rec, rec_path, entry.name, task, config)
+    try:
+        raw = pd.read_csv(io.BytesIO(csv_path.read_bytes()), dtype=str, keep_default_na=False, na_filter=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise _bad(csv_path, "rows", "a CSV table with a header row", str(exc).splitlines()[0]) from None
+    missing = [c for c in rec["columns"] if c not in raw.columns]
+    if missing:
+        raise _bad(csv_path, missing[0], f"the column (run.json lists {len(rec['columns'])})", "no such column")
+    extra = [c for c in raw.columns if c not in rec["columns"]]
+    if extra:
+        raise _bad(csv_path, extra[0], "only the columns run.json lists", "an unlisted column")
+    if len(raw) != rec["trials"]:
+        raise _bad(csv_path, "trials", f"{rec['trials']} rows (run.json)", len(raw))
+    df = pd.DataFrame({c: _parse(raw[c], rec["columns"][c], csv_path, c) for c in raw.columns})  # the CSV's order
+    for f in KEY_FIELDS:
+        if f in df.columns and not (df[f].astype(str) == str(rec["key"][f])).all():
+            bad = df.loc[df[f].astype(str) != str(rec["key"][f]), f].iloc[0]
+            raise _bad(csv_path, f, f"{rec['key'][f]!r} in every row (run.json key)", bad)
+    return StoredSummary(source=label or str(entry), record=rec, trials=df)
+
+
+def read_store(reports_dir: str | os.PathLike, tasks, config: StoreConfig = StoreConfig()) -> list[StoredSummary]:
+    """Every stored summary of ``tasks``, named by its path relative to ``reports_dir``. Hidden
+    names (a writer's temporaries) are skipped; an interrupted swap is recovered first."""
+    out = []
+    for task in tasks:
+        d = store_dir(reports_dir, task, config)
+        if not d.is_dir():
+            continue
+        entries = [p for p in d.iterdir() if p.is_dir()]
+        names = {p.name for p in entries if not p.name.startswith(".")}
+        names |= {p.name[1:].split(".old-")[0] for p in entries if p.name.startswith(".") and ".old-" in p.name}
+        for name in sorted(names):
+            out.append(read_summary(d / name, f"{task}/{config.directory}/{name}", task, config))
+    return out
+
+
+def unstored_logs(logs: dict[str, pd.DataFrame], entries: list[StoredSummary]) -> list[StoredSummary]:
+    """Per-step logs of this machine (``{label: log}``, one run each) whose run has no stored
+    summary among ``entries`` (a log without a ``run_id`` column: an earlier run's), summarised
+    as local sources without provenance."""
+    known = {e.record["run_id"] for e in entries}
+    out = []
+    for label, log in logs.items():
+        rid = str(log[RUN_ID_COLUMN].iloc[0]) if RUN_ID_COLUMN in log and len(log) else f"{LOCAL_LABEL}{label}"
+        if rid in known or log.empty:
+            continue
+        s = summarise_trials(log.drop(columns=[RUN_ID_COLUMN], errors="ignore"))
+        for cell, g in s.groupby([c for c in CELL_FIELDS if c in s.columns], sort=True):
+            key = dict(zip([c for c in CELL_FIELDS if c in s.columns], cell))
+            key.setdefault("split", "primary")
+            rec = {"key": {k: (int(v) if k == "seed" else str(v)) for k, v in key.items()}, "provenance": None,
+                   "run_id": rid, "design": None, "settings": None, "digest": None, "trials": int(len(g))}
+            out.append(StoredSummary(source=f"{LOCAL_LABEL}{label}", record=rec, trials=g.reset_index(drop=True),
+                                     local=True))
+    return out
+
+
+def _rank(e: StoredSummary) -> tuple:
+    """Sort key of the no-pooling rule: stored before local, most trials, newest, then by name."""
+    return (1 if e.local else 0, -int(e.record["trials"]), _neg_date(e.date), e.source)
+
+
+def _neg_date(date: str) -> float:
+    try:
+        return -pd.Timestamp(date).timestamp() if date else math.inf
+    except ValueError:
+        return math.inf
+
+
+def select_sources(entries: list[StoredSummary]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The no-pooling rule: one summary per cell (task, split, policy, seed). Returns the per-trial
+    rows of the chosen summaries (with ``source`` and ``run_id`` columns; a bool column that some
+    chosen summary lacks becomes pandas' nullable boolean, missing there) and one row per entry
+    describing it (``sources``: where it came from, what produced it, ``used``, ``shadowed_by``)."""
+    by_cell: dict[tuple, list[StoredSummary]] = {}
+    for e in entries:
+        by_cell.setdefault(tuple(e.cell), []).append(e)
+    chosen, rows = [], []
+    for cell in sorted(by_cell, key=lambda c: tuple(map(str, c))):
+        ranked = sorted(by_cell[cell], key=_rank)
+        chosen.append(ranked[0])
+        for i, e in enumerate(ranked):
+            rows.append(_source_row(e, cell, used=i == 0, shadowed_by="" if i == 0 else ranked[0].source,
+                                    candidates=len(ranked)))
+    frames = []
+    for e in chosen:
+        t = e.trials.copy()
+        t[SOURCE_COLUMN], t[RUN_ID_COLUMN] = e.source, e.record["run_id"]
+        frames.append(t)
+    summaries = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    bools = {c for t in frames for c in t.columns if column_kind(t[c]) == "bool"}
+    lacks = {e.source: ", ".join(c for c in summaries.columns if c not in t.columns) for e, t in zip(chosen, frames)}
+    for c in bools:
+        if summaries[c].isna().any():  # a column some chosen summary lacks: missing there, never True or False
+            summaries[c] = summaries[c].astype("boolean")
+    for r in rows:
+        r["lacks"] = lacks.get(r["source"], "") if r["used"] else ""
+    return summaries, pd.DataFrame(rows, columns=SOURCE_FIELDS)
+
+
+SOURCE_FIELDS = ("task", "split", "policy", "seed", "trials", "source", "run_id", "commit", "dirty", "date",
+                 "cpu", "isa", "torch", "profile", "budget_steps", "schedule_steps", "design", "digest",
+                 "used", "shadowed_by", "candidates", "lacks")
+
+
+def _source_row(e: StoredSummary, cell: tuple, used: bool, shadowed_by: str, candidates: int) -> dict:
+    prov = e.record.get("provenance") or {}
+    code, cpu = prov.get("code") or {}, prov.get("cpu") or {}
+    st = e.record.get("settings") or {}
+    return dict(zip(CELL_FIELDS, cell), trials=int(e.record["trials"]), source=e.source,
+                run_id=e.record["run_id"], commit=code.get("commit"), dirty=code.get("dirty"),
+                date=prov.get("date"), cpu=cpu.get("model"),
+                isa=None if not cpu else " ".join(cpu.get("isa") or []) or "none of the recorded flags",
+                torch=prov.get("torch"), profile=st.get("profile"), budget_steps=st.get("budget_steps"),
+                schedule_steps=st.get("schedule_steps"), design=e.record.get("design"),
+                digest=e.record.get("digest"), used=used, shadowed_by=shadowed_by, candidates=candidates, lacks="")
+
+
+def selected_logs(logs: dict[str, pd.DataFrame], summaries: pd.DataFrame) -> pd.DataFrame | None:
+    """The per-step rows of those local logs whose run is the one chosen for its cell (so that a
+    figure drawn from them shows the trials the tables count); None when there are none."""
+    if summaries is None or summaries.empty or not logs:
+        return None
+    wanted = set(summaries[RUN_ID_COLUMN].astype(str))
+    keep = []
+    for label, log in logs.items():
+        rid = str(log[RUN_ID_COLUMN].iloc[0]) if RUN_ID_COLUMN in log and len(log) else f"{LOCAL_LABEL}{label}"
+        if rid in wanted:
+            keep.append(log.drop(columns=[RUN_ID_COLUMN], errors="ignore"))
+    return pd.concat(keep, ignore_index=True) if keep else None
