@@ -5,14 +5,18 @@ from pathlib import Path
 import dagster as dg
 import pandas as pd
 
+from policies.checkpoint_info import checkpoint_settings
 from policies.closed_loop import (
     ClosedLoopConfig,
+    checkpoint_protocol,
     evaluate_checkpoint,
     example_from_npz,
     example_to_npz,
     primary_placements,
 )
+from tacit_pipeline.common.provenance import capture_provenance
 from tacit_pipeline.evaluation import metrics as ev
+from tacit_pipeline.evaluation import trial_store as ts
 from tacit_pipeline.evaluation.report import render_report
 from tacit_pipeline.evaluation.rollout import RolloutConfig, write_parquet_atomic
 from tacit_pipeline.labels.coverage import label_coverage
@@ -40,6 +44,16 @@ def rollout_config(settings: TacitSettings, task: str) -> RolloutConfig:
     return dataclasses.replace(base, horizon_s=settings.eval_horizon_s,
                                session_seeds=base.session_seeds[: settings.eval_sessions],
                                trials_per_placement=settings.eval_trials(task))
+
+
+def run_settings(settings: TacitSettings, task: str, checkpoint: str) -> dict:
+    """The settings a stored trial summary records (and its digest separates): the checkpoint's profile,
+    training budget, schedule horizon and training/observation identities, and the simulator settings
+    that this code location sets (camera resolution, start-pose jitter)."""
+    sim = sim_config(settings).for_task(task)
+    return {**checkpoint_settings(checkpoint),
+            "sim": {"camera": [int(sim.camera.width), int(sim.camera.height)],
+                    "start_arm_jitter": float(sim.start_arm_jitter)}}
 
 
 def demo_start_metadata(context, settings: TacitSettings, task: str, checkpoint: str) -> dict:
@@ -87,6 +101,8 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
         cfg = ClosedLoopConfig(split=split, workers=settings.eval_workers, rollout=rollout_config(settings, task),
                                sim=sim_config(settings), observation=observation_config(settings, task),
                                max_placements=settings.eval_max_placements)
+        design = ts.design_record(checkpoint_protocol(str(ckpt), task, cfg).rollout)  # as the closed loop runs it
+        record_settings, run_id = run_settings(settings, task, str(ckpt)), ts.new_run_id()
 
         def on_trial(info: dict) -> None:
             context.log.info(f"{task}/{policy}/seed{seed} {split}: trial {info['done']}/{info['total']} of session "
@@ -99,9 +115,14 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
             progress=lambda d, n: context.log.info(f"{task}/{policy}/seed{seed} {split}: session {d}/{n} done"),
             on_trial=on_trial)
         out = rollout_path(settings, task, split, policy, seed)
+        logs[ts.RUN_ID_COLUMN] = run_id  # ties the per-step log to its stored summary (report figures)
         write_parquet_atomic(logs, out)
         example_to_npz(example, out.with_suffix(".attention.npz"))
-        summary = ev.summarise_trials(logs)
+        summary = ev.summarise_trials(logs.drop(columns=[ts.RUN_ID_COLUMN]))
+        stored = ts.write_summary(settings.reports_dir, summary, task=task, policy=policy, seed=seed, split=split,
+                                  design=design, settings=record_settings, run_id=run_id,
+                                  provenance=capture_provenance(exclude=(settings.reports_dir, settings.root)))
+        context.log.info(f"{task}/{policy}/seed{seed} {split}: per-trial summary stored in {stored}")
         slopes = ev.tracking_slopes(summary) if split == "primary" else pd.DataFrame()
         md = {
             "trials": int(len(summary)), "reach": int(summary.reach.sum()), "success": int(summary.success.sum()),
@@ -109,6 +130,7 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
             "median_min_tip_distance_mm": float(1000 * summary.min_tip_distance.median()),
             "phases": dg.MetadataValue.md(summary.phase.value_counts().to_frame().to_markdown()),
             "path": dg.MetadataValue.path(str(out)),
+            "trial_summary": dg.MetadataValue.path(str(stored)),
         }
         if len(slopes):
             md["tracking_slopes"] = dg.MetadataValue.md(slopes.to_markdown(index=False))
@@ -119,16 +141,29 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
     return _asset
 
 
-def read_rollout_logs(settings: TacitSettings, tasks) -> tuple[pd.DataFrame | None, list[Path]]:
-    """Every rollout log (primary and held-out) of ``tasks`` that exists, concatenated; and the files."""
+def read_rollout_logs(settings: TacitSettings, tasks) -> dict[str, pd.DataFrame]:
+    """Every per-step rollout log (primary and held-out) of ``tasks`` on this machine, by file."""
     files = [f for t in tasks for f in sorted(settings.layout().rollouts_dir(t, settings.profile).glob("*/*.parquet"))]
-    logs = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True) if files else None
-    return logs, files
+    return {str(f): pd.read_parquet(f) for f in files}
 
 
-def report_metadata(res: dict, n_files: int, path: Path) -> dict:
+def report_inputs(settings: TacitSettings, tasks) -> tuple[pd.DataFrame | None, pd.DataFrame, pd.DataFrame, int]:
+    """What a report renders from: every stored per-trial summary of ``tasks`` (``reports_dir/<task>/trials``)
+    plus this machine's per-step logs whose run has none, one per cell (``trial_store.select_sources``);
+    the per-step rows of the chosen runs that exist here; the sources; the number of local logs."""
+    local = read_rollout_logs(settings, tasks)
+    entries = ts.read_store(settings.reports_dir, tasks)
+    entries += ts.unstored_logs(local, entries)
+    summaries, sources = ts.select_sources(entries)
+    return ts.selected_logs(local, summaries), summaries, sources, len(local)
+
+
+def report_metadata(res: dict, n_files: int, path: Path, sources: pd.DataFrame | None = None) -> dict:
     md = {"rollout_files": n_files, "report": dg.MetadataValue.md(res["markdown"]),
           "path": dg.MetadataValue.path(str(path))}
+    if sources is not None:
+        md["trial_summaries"] = int(sources["used"].sum()) if len(sources) else 0
+        md["shadowed_summaries"] = int((~sources["used"]).sum()) if len(sources) else 0
     for f in res["files"]:
         if str(f).endswith(".png"):
             md[Path(f).stem] = png_markdown(Path(f).read_bytes(), Path(f).stem)
@@ -140,11 +175,13 @@ def report_asset(task: str) -> dg.AssetsDefinition:
               deps=[dg.AssetKey([task, "rollouts"]), dg.AssetKey([task, "heldout_rollouts"]),
                     dg.AssetKey([task, "label_coverage"])],
               description="The paper's Tables II, III, VI, the held-out table, label coverage and the figures, "
-                          "from whichever rollouts of this task exist (missing cells show as —).")
+                          "from every per-trial summary stored under reports_dir/<task>/trials (and this machine's "
+                          "rollout logs that have none), with a Sources table; missing cells show as —.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         base = settings.layout().rollouts_dir(task, settings.profile)
-        logs, files = read_rollout_logs(settings, [task])
-        context.log.info(f"{task}: report over {len(files)} rollout files")
+        logs, summaries, sources, n_files = report_inputs(settings, [task])
+        context.log.info(f"{task}: report over {int(sources['used'].sum()) if len(sources) else 0} per-trial "
+                         f"summaries ({len(sources)} found) and {n_files} local rollout logs")
         coverage = {task: label_coverage(read_labels_store(labels_path(settings, task)),
                                          coverage_config(settings, task))} \
             if labels_path(settings, task).exists() else None
@@ -156,8 +193,9 @@ def report_asset(task: str) -> dg.AssetsDefinition:
         out_dir = Path(settings.reports_dir) / task
         from .curves import read_curves
 
-        res = render_report(logs, coverage, out_dir, attention_example=example, curves=read_curves(settings, task))
-        return dg.MaterializeResult(metadata=report_metadata(res, len(files), out_dir / "report.md"))
+        res = render_report(logs, coverage, out_dir, attention_example=example, curves=read_curves(settings, task),
+                            summaries=summaries, sources=sources)
+        return dg.MaterializeResult(metadata=report_metadata(res, n_files, out_dir / "report.md", sources))
 
     return _asset
 
@@ -173,16 +211,18 @@ def benchmark_report_asset(tasks: tuple[str, ...] = BENCHMARK_TASKS) -> dg.Asset
               + [dg.AssetKey([t, "label_coverage"]) for t in tasks],
               description="The simulation benchmark (§IV 'Simulation'): Table IV (success per evaluation seed "
                           "0, 1, 42, mean ± SD and pooled counts) and Table V (held-out stage metrics, TACIT minus "
-                          f"each baseline in pp) over {', '.join(tasks)}, with the rollout design read from the "
-                          "trials; missing cells show as —.")
+                          f"each baseline in pp) over {', '.join(tasks)}, from every per-trial summary stored under "
+                          "reports_dir/<task>/trials, with the rollout design and a Sources table; missing cells "
+                          "show as —.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
-        logs, files = read_rollout_logs(settings, tasks)
-        context.log.info(f"benchmark: report over {len(files)} rollout files of {', '.join(tasks)}")
+        logs, summaries, sources, n_files = report_inputs(settings, tasks)
+        context.log.info(f"benchmark: report over {int(sources['used'].sum()) if len(sources) else 0} per-trial "
+                         f"summaries ({len(sources)} found) and {n_files} local rollout logs of {', '.join(tasks)}")
         coverage = {t: label_coverage(read_labels_store(labels_path(settings, t)), coverage_config(settings, t))
                     for t in tasks if labels_path(settings, t).exists()} or None
         out_dir = Path(settings.reports_dir) / BENCHMARK_GROUP
-        res = render_report(logs, coverage, out_dir)
-        return dg.MaterializeResult(metadata=report_metadata(res, len(files), out_dir / "report.md"))
+        res = render_report(logs, coverage, out_dir, summaries=summaries, sources=sources)
+        return dg.MaterializeResult(metadata=report_metadata(res, n_files, out_dir / "report.md", sources))
 
     return _asset
 
