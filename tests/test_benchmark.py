@@ -98,6 +98,27 @@ def test_benchmark_report_fills_table_iv_for_fruit(run):
     assert t5.loc[[i for i in t5.index if "orange" in i.lower()][0], "TACIT"] != "—"
 
 
+def test_each_rollout_stores_its_summary_with_what_produced_it_and_the_report_lists_it(run):
+    from tacit_pipeline.evaluation import trial_store as ts
+
+    settings, _ = run
+    entries = {e.record["key"]["split"]: e for e in ts.read_store(settings.reports_dir, [TASK])}
+    assert set(entries) == {"primary", "heldout"}
+    md = open(f"{settings.reports_dir}/benchmark/report.md").read()
+    for split, e in entries.items():
+        rec = e.record
+        assert rec["design"]["control_rate_hz"] == 30.0 and rec["design"]["trials_per_placement"] == 1
+        assert rec["design"]["session_seeds"] == [0] and len(rec["design"]["placements"]) == 1
+        assert rec["settings"]["budget_steps"] == 4 and rec["settings"]["profile"] == settings.profile
+        assert rec["settings"]["observation"] != "unknown" and rec["provenance"]["cpu"]["model"]
+        assert len(rec["provenance"]["code"]["commit"]) in (40, len("unknown"))
+        assert {"stage_orange_lifted", "eval_seed"} <= set(e.trials) and len(e.trials) == 1
+        log = pd.read_parquet(settings.layout().rollout(TASK, settings.profile, split, "tacit", 1))
+        assert set(log["run_id"]) == {rec["run_id"]}  # the per-step log names the run of its summary
+        assert f"| {e.source} |" in md
+    assert "## Sources" in md and "exist on this machine for: fruit heldout TACIT seed 1; fruit primary TACIT" in md
+
+
 def test_stage_columns_match_stage_metrics_of_each_prefix():
     from tacit_pipeline.evaluation.rollout import stage_columns
     from tacit_pipeline.sim.config import TaskConfig

@@ -248,3 +248,17 @@ def test_table_v_stage_counts_percentage_points_and_cases(tmp_path):
     assert t.loc["Cube stack 1", "A1 DP3"] == "—" and t.loc["Fruit orange lifted", "TACIT"] == "—"
     md = rp.render_report(_sim_log(), None, tmp_path, CFG)["markdown"]
     assert "## Table IV" in md and "## Table V" in md and "Design of these runs:" in md
+
+
+def test_mark_shadowed_marks_exactly_the_cells_of_one_task_policy_seed_split(log):
+    s = rp._summary(log, CFG)
+    cells = [("ball", "primary", "a2_vt_fusion", 2), ("peg", "primary", "tacit", 1), ("ball", "heldout", "tacit", 1)]
+    t6 = rp.mark_shadowed("table6_controls", rp.table_controls(s, CFG), cells, CFG)
+    assert t6.loc["Ball reached (/30)", "A2 3D VT fusion"] == "4, 10†, —"  # seed 2 only
+    assert t6.loc["Peg moved (/10)", "TACIT"] == "8†, —, —" and t6.loc["Ball placed (/30)", "TACIT"] == "20, 15, —"
+    t2 = rp.mark_shadowed("table2_reach_success", rp.table_reach_success(s, CFG), cells, CFG)
+    assert t2.loc["TACIT", "Peg reach"] == "10/10†" and t2.loc["TACIT", "Ball reach"] == "30/30"
+    assert t2.loc["A2 3D VT fusion", "Ball reach"] == "4/30"  # seed 2 is not Table II's seed
+    th = rp.mark_shadowed("table_heldout", rp.table_heldout(s, CFG), cells, CFG)
+    assert th.loc["Ball reached", "TACIT"] == "3/4†" and th.loc["Ball reached", "A2 3D VT fusion"] == "1/4"
+    assert th.loc["Ball reached", "TACIT vs. A2 3D VT fusion"] == "1 / 0†" and th.loc["Peg reached", "TACIT"] == "—"
