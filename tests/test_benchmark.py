@@ -15,7 +15,7 @@ from assets.episodes import observation_config, registered_episodes
 from assets.plan import ALL_EPISODES, stages
 from assets.resources import BENCHMARK_TASKS, DEFAULT_TASKS, TASKS, TacitSettings
 from tacit_pipeline.labels.training_set import read_observation_record
-from tacit_pipeline.sim.tasks import stage_metrics
+from tacit_pipeline.sim.tasks import BALL_STAGES, stage_metrics
 from tests.group_runs import backfill_episodes, group_defs, run_job, tiny_settings
 
 TASK = "fruit"
@@ -114,7 +114,7 @@ def test_stage_columns_match_stage_metrics_of_each_prefix():
         assert {k: bool(v[t]) for k, v in cols.items()} == {f"stage_{k}": v for k, v in ref.items()}
 
 
-def test_cube_trial_logs_its_stages_and_ball_logs_none():
+def test_cube_and_ball_trials_log_their_stages():
     from tacit_pipeline.evaluation.rollout import RolloutConfig, run_trial
     from tacit_pipeline.sim.env import SimEnv
     from tacit_pipeline.sim.replay import small_camera
@@ -134,4 +134,7 @@ def test_cube_trial_logs_its_stages_and_ball_logs_none():
     cube = logs["cube"]
     assert {"obj1_x", "stage_cube1_lift_or_stack", "stage_cube1_stack", "stage_cube2_lift_or_stack"} <= set(cube)
     assert not cube.filter(like="stage_").to_numpy().any() and len(cube) == 10  # 0.3 s at 30 Hz, and the reset
-    assert not [c for c in logs["ball"] if c.startswith(("obj1_", "stage_"))]
+    ball = logs["ball"]  # one object (no obj1_*), its own stages (sim.tasks.BALL_STAGES), none reached holding still
+    assert not [c for c in ball if c.startswith("obj1_")]
+    assert [c for c in ball if c.startswith("stage_")] == [f"stage_{s}" for s in BALL_STAGES]
+    assert not ball.filter(like="stage_").to_numpy().any() and not ball["hand_contact"].any()

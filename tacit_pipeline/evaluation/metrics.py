@@ -9,7 +9,9 @@ Metrics (one function each):
 * ``reach``: palm origin within 150 mm (3-D) of the object during the first 12 s.
 * ``min_fingertip_distance``: minimum fingertip-centre to object distance over the first
   12 s and the three sensed fingertips.
-* ``failure_phase``: success / pre-arrival / post-arrival.
+* ``failure_phase``: success / pre-arrival / post-arrival; ``failure_category`` splits post-arrival
+  failures by the stages reached (the paper's categories), ``last_stage`` names the furthest stage.
+* ``wilson_interval`` (every count's 95 % interval) and ``fisher_exact_p`` (two-sided, policy against policy).
 * ``closest_approach``: palm at the minimum 3-D palm-object distance over the rollout.
 * ``tracking_slope``: q_j = β o_j + α over trials, 95 % interval by a bootstrap that
   resamples whole placements (clusters).
@@ -42,6 +44,7 @@ class EvalConfig:
     moved_threshold: float = 0.020  # m, object counted as moved (ours; Table VI "peg moved")
     n_resamples: int = 10000  # cluster-bootstrap resamples (ours)
     confidence: float = 0.95  # bootstrap interval level (paper)
+    count_confidence: float = 0.95  # level of the Wilson score interval given with every count (ours)
     seed: int = 0  # bootstrap RNG seed (ours)
     slope_axes: tuple[str, ...] = ("x", "y")  # horizontal axes of the tracking slope (paper)
 
@@ -122,13 +125,19 @@ def closest_approach(palm, obj) -> np.ndarray:
     return np.asarray(palm, dtype=np.float64)[closest_approach_index(palm, obj)].copy()
 
 
-def object_moved(obj, config: EvalConfig = EvalConfig()) -> bool:
-    """Object moved (ours, Table VI "peg moved"): the 3-D displacement of the object from
-    its first logged position exceeds ``moved_threshold`` at some frame. ``obj (T,3)``."""
+def moved_frames(obj, config: EvalConfig = EvalConfig()) -> np.ndarray:
+    """Per frame (T,) bool: the 3-D displacement of the object from its first logged position
+    exceeds ``moved_threshold`` in that frame. ``obj (T,3)``."""
     o = np.asarray(obj, dtype=np.float64)
     if o.ndim != 2 or o.shape[1] != 3 or o.shape[0] == 0:
         raise ValueError(f"field 'obj': expected a non-empty (T, 3) array, got {o.shape}")
-    return bool(np.max(_distance(o, o[0])) > config.moved_threshold)
+    return _distance(o, o[0]) > config.moved_threshold
+
+
+def object_moved(obj, config: EvalConfig = EvalConfig()) -> bool:
+    """Object moved (ours, Table VI "peg moved"): the 3-D displacement of the object from
+    its first logged position exceeds ``moved_threshold`` at some frame (``moved_frames``). ``obj (T,3)``."""
+    return bool(moved_frames(obj, config).any())
 
 
 def held_success(criterion, config: EvalConfig = EvalConfig()) -> bool:
@@ -184,6 +193,79 @@ def attention_error(time, obj, centroid, peak, tactile_active,
     p = _as_points(peak, n, "peak")
     keep &= np.isfinite(c).all(axis=1) & np.isfinite(p).all(axis=1)
     return _distance(c[keep], o[keep]), _distance(p[keep], o[keep])
+
+
+# --------------------------------------------------------------------------- counts
+
+
+def wilson_interval(k: int, n: int, config: EvalConfig = EvalConfig()) -> tuple[float, float]:
+    """Wilson score interval (ours, for every reported count) of a proportion ``k / n`` at level
+    ``count_confidence``: (c -+ h) / (1 + z^2 / n) with c = p + z^2 / 2n, h = z sqrt(p (1 - p) / n + z^2 / 4n^2),
+    z the normal quantile of (1 + level) / 2. Unlike the Wald interval it stays inside [0, 1] and is not empty
+    at 0 / n or n / n. Returns (low, high) as fractions."""
+    from scipy.stats import norm
+
+    k, n = int(k), int(n)
+    if n < 1 or not 0 <= k <= n:
+        raise ValueError(f"field 'count': expected 0 <= k <= n and n >= 1, got {k}/{n}")
+    z = float(norm.ppf(0.5 * (1.0 + config.count_confidence)))
+    p, z2 = k / n, z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    return max(0.0, float(centre - half)), min(1.0, float(centre + half))
+
+
+def fisher_exact_p(k1: int, n1: int, k2: int, n2: int) -> float:
+    """Two-sided Fisher exact test (ours, policy against policy on one measure) of ``k1 / n1`` against
+    ``k2 / n2``: ``scipy.stats.fisher_exact`` on the 2 x 2 table [[k1, n1 - k1], [k2, n2 - k2]]."""
+    from scipy.stats import fisher_exact
+
+    for k, n in ((k1, n1), (k2, n2)):
+        if n < 1 or not 0 <= k <= n:
+            raise ValueError(f"field 'count': expected 0 <= k <= n and n >= 1, got {k}/{n}")
+    return float(fisher_exact([[int(k1), int(n1 - k1)], [int(k2), int(n2 - k2)]], alternative="two-sided").pvalue)
+
+
+# --------------------------------------------------------------------------- failure categories
+
+# the paper's failure categories (§IV-D, §V-A: from video there; here from the stages), for a failed trial
+FAILURE_CATEGORIES = ("wrong_location", "not_secured", "not_completed", "out_of_time_holding", "unstaged")
+
+
+def last_stage(task: str, stages: dict) -> str | None:
+    """The last stage along the task's chain (``sim.tasks.STAGE_CHAINS``) a trial reached, ``"none"`` when it
+    reached none, or None when ``stages`` (name -> bool) lacks one of the chain's stages."""
+    from tacit_pipeline.sim.tasks import STAGE_CHAINS
+
+    chain = STAGE_CHAINS.get(task)
+    if chain is None or any(s not in stages for s in chain):
+        return None
+    hit = [s for s in chain if bool(stages[s])]
+    return hit[-1] if hit else "none"
+
+
+def failure_category(task: str, reached: bool, success: bool, stages: dict, held_at_end: bool | None) -> str:
+    """Failure category of one trial (Paper §IV-D/§V-A, derived from the stages; ours in detail):
+    ``"success"``; ``"wrong_location"`` (pre-arrival: the palm never within ``reach_radius`` in the reach window,
+    as ``failure_phase``); after arrival ``"not_secured"`` (no stage of ``sim.tasks.SECURED_STAGES[task]``
+    reached: the hand reached the grasp region but never secured the object), ``"out_of_time_holding"``
+    (secured, and at the trial's last frame a hand still holds an object: ``held_at_end``, the horizon ran out
+    during the grasp), ``"not_completed"`` (secured, let go, not placed / inserted); ``"unstaged"`` when the
+    trial's log lacks the stages or contacts these need (a post-arrival failure left unsplit)."""
+    from tacit_pipeline.sim.tasks import SECURED_STAGES
+
+    if success:
+        return "success"
+    if not reached:
+        return "wrong_location"
+    secured = SECURED_STAGES.get(task)
+    if secured is None or any(s not in stages for s in secured):
+        return "unstaged"
+    if not any(bool(stages[s]) for s in secured):
+        return "not_secured"
+    if held_at_end is None:
+        return "unstaged"
+    return "out_of_time_holding" if held_at_end else "not_completed"
 
 
 # --------------------------------------------------------------------------- tracking slope
@@ -313,7 +395,11 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
     ``duration`` (s) and ``n_steps``. Frames after the trial's horizon (its ``horizon_s``
     column, written by the rollout; ``config.horizon`` for logs without one) are ignored;
     ``success`` is the trial-level flag of the log. ``eval_seed`` is carried when the log has it,
-    and every ``stage_*`` column becomes a per-trial flag: reached at any step within the horizon.
+    and every ``stage_<name>`` column becomes a per-trial flag (reached at any step within the horizon) and a
+    first-reached time ``t_<name>`` (s from the first frame, NaN if never). ``held_at_end`` (a hand still
+    holding an object at the last frame; None without contact columns), ``last_stage`` (``last_stage``: the
+    furthest stage of the task's chain reached, ``"none"``, or None without the stage columns) and
+    ``failure`` (``failure_category``) complete each row.
     """
     _check_columns(df, REQUIRED)
     if df.empty:
@@ -334,6 +420,7 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
 
 
 STAGE_PREFIX = "stage_"  # per-step stage flags of a multi-stage task's log (e.g. stage_cube1_stack)
+TIME_PREFIX = "t_"  # the summary's first-reached time of each stage (e.g. t_cube1_stack, s; NaN if never)
 
 
 def _summarise_one(g: pd.DataFrame, row: dict, config: EvalConfig) -> dict:
@@ -360,9 +447,32 @@ def _summarise_one(g: pd.DataFrame, row: dict, config: EvalConfig) -> dict:
     )
     if "eval_seed" in g:
         row["eval_seed"] = int(g["eval_seed"].iloc[0])
-    for c in (c for c in g.columns if c.startswith(STAGE_PREFIX)):  # a stage reached at any step (Table V)
-        row[c] = bool(g[c].astype(bool).any())
+    stages = {}
+    # a stage reached at any step (Table V); a column empty in this trial's rows (logs of several tasks or code
+    # versions concatenated) is a stage its log does not carry, never a stage reached
+    for c in (c for c in g.columns if c.startswith(STAGE_PREFIX) and g[c].notna().all()):
+        name = c[len(STAGE_PREFIX):]
+        hit = first_activation_index(g[c].to_numpy(dtype=bool))
+        stages[name] = row[c] = hit is not None
+        row[f"{TIME_PREFIX}{name}"] = (t[hit] - t[0]) if hit is not None else np.nan  # first reached, s
+    held = held_at_end(g)
+    task = str(row.get("task"))
+    row.update(held_at_end=held, last_stage=last_stage(task, stages),
+               failure=failure_category(task, r, s, stages, held))
     return row
+
+
+def held_at_end(g: pd.DataFrame) -> bool | None:
+    """Whether a hand still holds an object at a trial's last logged frame: ``sim.tasks.grasp_frames`` there (a
+    hand contact, ``hand_contact`` or ``hand_contact_arm1``, with an object's centre over ``grasp_rise`` above
+    its first-frame height). None for a log without the contact columns."""
+    from tacit_pipeline.sim.tasks import grasp_frames
+
+    contacts = [c for c in ("hand_contact", "hand_contact_arm1") if c in g.columns and g[c].notna().all()]
+    if not contacts:
+        return None
+    heights = g[[c for c in ("obj_z", "obj1_z") if c in g.columns]].to_numpy(dtype=np.float64)
+    return bool(grasp_frames(heights, g[contacts].to_numpy(dtype=bool), TaskConfig())[-1])
 
 
 def _summary(df: pd.DataFrame, config: EvalConfig) -> pd.DataFrame:

@@ -15,11 +15,15 @@
   figure: ``rgb, intrinsics, extrinsic, camera_points, weights, object_position`` and
   optionally ``centroid, peak, time``.
 
-Tables: II (reach and success), III (tracking slopes with intervals), VI (three-seed
-controls, counts ordered by seed), held-out interaction, IV and V (the simulation benchmark:
-success per evaluation seed, held-out stage metrics), approach diagnostics (minimum
-fingertip distance, failure phases), attention localisation, label coverage. A missing
-policy, seed or task renders as "—". Figures: mean palm-to-object distance over time with
+Tables: II (reach and success), per task a stage table (each stage's count with its Wilson
+95 % interval and TACIT's two-sided Fisher exact p against each baseline; primary, and held-out
+where run), III (tracking slopes with intervals), VI (three-seed controls, counts ordered by
+seed; and by seed with intervals and Fisher p), held-out interaction, IV and V (the simulation
+benchmark: success per evaluation seed, held-out stage metrics), approach diagnostics (minimum
+fingertip distance, failure phases), per task a failure table (failed trials by the last stage
+reached and by the paper's categories; primary, and held-out where run), attention
+localisation, label coverage. A missing policy, seed or task renders as "—". The stage rules,
+categories and statistics are described in ``docs/evaluation.md``. Figures: mean palm-to-object distance over time with
 one-standard-error shading, the 150 mm line and the 12 s line; horizontal palm offsets at
 closest approach with 150 / 300 mm rings; attention before touch on one rollout; label
 coverage.
@@ -53,7 +57,20 @@ MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",
                   # stage metrics of the simulation benchmark (Table V): per-trial ``stage_*`` flags of the log
                   ("fruit", "stage_orange_lifted"): "orange lifted", ("fruit", "stage_lime_lifted"): "lime lifted",
                   ("cube", "stage_cube1_lift_or_stack"): "lift 1 or stack", ("cube", "stage_cube1_stack"): "stack 1",
-                  ("cube", "stage_cube2_lift_or_stack"): "lift 2 or stack"}
+                  ("cube", "stage_cube2_lift_or_stack"): "lift 2 or stack",
+                  # ball and peg stages (sim.tasks.BALL_STAGES, PEG_STAGES), handover's and peg_grid's
+                  "stage_touched": "touched", "stage_grasped": "grasped", "stage_lifted": "lifted",
+                  "stage_over_basket": "over the basket", "stage_released_inside": "released inside",
+                  "stage_placed": "placed", "stage_moved": "moved", "stage_above_hole": "above the hole",
+                  "stage_inserted": "inserted", "stage_peg_moved": "peg moved", "stage_jug_lifted": "jug lifted",
+                  "stage_transferred": "transferred", "stage_in_basket": "in basket"}
+# the paper's failure categories (metrics.failure_category) as the failure table heads them; "{done}" is the task's
+# completion verb (TASK_DONE)
+CATEGORY_LABELS = {"wrong_location": "Wrong location (pre-arrival)", "not_secured": "Reached, not secured",
+                   "not_completed": "Secured, not {done}", "out_of_time_holding": "Out of time, still holding",
+                   "unstaged": "Post-arrival, stages not logged"}
+TASK_DONE = {"ball": "placed", "peg": "inserted", "peg_grid": "inserted", "fruit": "placed", "cube": "stacked",
+             "handover": "placed"}
 TASK_NAMES = {"peg_grid": "Peg grid"}  # a task's name at the head of a table row; others: the capitalised key
 SIM_TASK_LABELS = {"fruit": "Fruit placement", "peg_grid": "Peg insertion", "cube": "Cube stack",
                    "handover": "Bimanual handover"}
@@ -238,6 +255,114 @@ def table_heldout(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig(),
             rows.append(row)
             index.append(_measure_label(task, m))
     return pd.DataFrame(rows, index=pd.Index(index, name="Task stage"), columns=cols)
+
+
+def count_cell(k: int, n: int, cfg: ReportConfig = ReportConfig()) -> str:
+    """A count with its Wilson interval (``metrics.wilson_interval``, level ``eval.count_confidence``):
+    "k/n (low–high %)"."""
+    lo, hi = ev.wilson_interval(k, n, cfg.eval)
+    return f"{int(k)}/{int(n)} ({100 * lo:.0f}–{100 * hi:.0f} %)"
+
+
+def p_cell(p: float) -> str:
+    """A p value as the tables print it: three decimals, "< 0.001" below that."""
+    return "< 0.001" if p < 0.001 else f"{p:.3f}"
+
+
+def _counts(g: pd.DataFrame, measure: str) -> tuple[int, int] | None:
+    """(k, n) of a per-trial flag over the trials whose logs carry it (None when none does)."""
+    v = g[measure].dropna() if measure in g.columns else g.iloc[0:0]
+    return (int(v.astype(bool).sum()), int(len(v))) if len(v) else None
+
+
+def _count_row(counts: dict[str, tuple[int, int] | None], reference: str, others: list[str],
+               cfg: ReportConfig) -> list[str]:
+    """Cells of one measure: each policy's count with its Wilson interval, then the two-sided Fisher exact p of
+    ``reference`` against each of ``others`` ("—" where either is missing)."""
+    row = [MISSING if c is None else count_cell(*c, cfg) for c in counts.values()]
+    ref = counts.get(reference)
+    for b in others:
+        c = counts.get(b)
+        row.append(MISSING if ref is None or c is None else p_cell(ev.fisher_exact_p(ref[0], ref[1], c[0], c[1])))
+    return row
+
+
+def _stage_measures(task: str) -> list[str]:
+    """A task's stage-table rows: reach, its stages (``sim.tasks.TASK_STAGES``), and success where no stage is
+    the success rule itself (ball's placed, peg's inserted)."""
+    from tacit_pipeline.sim.tasks import SUCCESS_STAGES, TASK_STAGES
+
+    stages = [f"{ev.STAGE_PREFIX}{n}" for n in TASK_STAGES.get(task, ())]
+    return ["reach"] + stages + ([] if task in SUCCESS_STAGES else ["success"])
+
+
+def table_stages(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportConfig(),
+                 split: str | None = None) -> pd.DataFrame:
+    """Stage table of one task (ours; beside Tables II and IV): per stage (rows: reached, the task's stages,
+    success) each main policy's count on ``split`` (default primary) at seed ``primary_seed`` with its Wilson
+    95 % interval, and the two-sided Fisher exact p of the reference policy (TACIT) against each baseline. A
+    policy without trials, or a log without the stage, renders "—"."""
+    s = _split(summary, split or cfg.primary_split, cfg)
+    s = s[(s["task"] == task) & (s["seed"] == cfg.primary_seed)] if not s.empty else s
+    base = [p for p in cfg.main_policies if p != cfg.reference_policy]
+    cols = [_label(p) for p in cfg.main_policies] + [f"p, {_label(cfg.reference_policy)} vs. {_label(b)}"
+                                                     for b in base]
+    rows, index = [], []
+    for m in _stage_measures(task):
+        counts = {p: _counts(s[s["policy"] == p] if not s.empty else s, m) for p in cfg.main_policies}
+        rows.append(_count_row(counts, cfg.reference_policy, base, cfg))
+        index.append(MEASURE_LABELS.get((task, m), MEASURE_LABELS.get(m, m)))
+    return pd.DataFrame(rows, index=pd.Index(index, name="Stage"), columns=cols)
+
+
+def table_failures(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportConfig(),
+                   split: str | None = None) -> pd.DataFrame:
+    """Failure table of one task (ours, the paper's categories from the stages): per main policy on ``split``
+    (default primary) at seed ``primary_seed``, the trials, the successes, the failed trials by the last stage
+    of the task's chain they reached (``sim.tasks.STAGE_CHAINS``; "none": not even the first) and by category
+    (``metrics.failure_category``: wrong location = pre-arrival; reached, not secured; secured, not placed /
+    inserted; out of time while still holding). Trials whose logs lack the stages count under "stages not
+    logged" (a column shown only when some trial needs it)."""
+    from tacit_pipeline.sim.tasks import STAGE_CHAINS
+
+    s = _split(summary, split or cfg.primary_split, cfg)
+    s = s[(s["task"] == task) & (s["seed"] == cfg.primary_seed)] if not s.empty else s
+    chain = ["none"] + list(STAGE_CHAINS.get(task, ()))
+    last_cols = [f"Last: {MEASURE_LABELS.get(f'{ev.STAGE_PREFIX}{c}', c)}" for c in chain] + ["Last: not logged"]
+    cat_cols = [CATEGORY_LABELS[c].format(done=TASK_DONE.get(task, "completed")) for c in ev.FAILURE_CATEGORIES]
+    cols = ["Trials", "Success"] + last_cols + cat_cols
+    rows = []
+    for p in cfg.main_policies:
+        g = s[s["policy"] == p] if not s.empty else s
+        if g.empty:
+            rows.append([MISSING] * len(cols))
+            continue
+        failed = g[~g["success"].astype(bool)]
+        last = failed["last_stage"] if "last_stage" in failed else pd.Series([None] * len(failed), dtype=object)
+        cats = failed["failure"] if "failure" in failed else pd.Series(["unstaged"] * len(failed), dtype=object)
+        rows.append([str(len(g)), str(len(g) - len(failed))] + [str(int((last == c).sum())) for c in chain]
+                    + [str(int(last.isna().sum()))] + [str(int((cats == c).sum())) for c in ev.FAILURE_CATEGORIES])
+    out = pd.DataFrame(rows, index=pd.Index([_label(p) for p in cfg.main_policies], name="Policy"), columns=cols)
+    optional = ["Last: not logged", cat_cols[ev.FAILURE_CATEGORIES.index("unstaged")]]
+    return out.drop(columns=[c for c in optional if out[c].isin([MISSING, "0"]).all()])
+
+
+def table_controls_by_seed(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
+    """Table VI by training seed (paper §V-C, with intervals): per task measure and seed (rows), each control
+    policy's count with its Wilson 95 % interval, and the two-sided Fisher exact p of the reference policy
+    (TACIT) against each other control at that seed; "—" where a policy or seed was not run."""
+    s = _split(summary, cfg.primary_split, cfg)
+    others = [p for p in cfg.control_policies if p != cfg.reference_policy]
+    cols = [_label(p) for p in cfg.control_policies] + [f"p, {_label(cfg.reference_policy)} vs. {_label(b)}"
+                                                        for b in others]
+    rows, index = [], []
+    for task in _tasks(s, cfg):
+        for m in _measures(task, cfg):
+            for seed in cfg.seeds:
+                counts = {p: _cell(s, task, p, seed, m) if not s.empty else None for p in cfg.control_policies}
+                rows.append(_count_row(counts, cfg.reference_policy, others, cfg))
+                index.append(f"{_measure_label(task, m)}, seed {seed}")
+    return pd.DataFrame(rows, index=pd.Index(index, name="Measure"), columns=cols)
 
 
 def seed_rates_cell(successes: list[int], trials: list[int]) -> str:
@@ -589,12 +714,29 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         c in trials_df for c in ev.ATTENTION_COLUMNS) else pd.DataFrame(
         columns=["task", "policy", "seed", "centroid_median", "peak_median", "n_frames", "n_trials"])
 
+    tasks = _tasks(summary, cfg)
+    heldout = _split(summary, cfg.heldout_split, cfg)
+    heldout_tasks = [t for t in tasks if not heldout.empty and (heldout["task"] == t).any()]
+    stats = (f"counts with Wilson {100 * cfg.eval.count_confidence:.0f} % intervals; two-sided Fisher exact p of "
+             f"{_label(cfg.reference_policy)} against each baseline")
+    stage_tables = [(f"table_stages_{t}", f"Stages: {t}, primary, seed {cfg.primary_seed} ({stats})",
+                     table_stages(summary, t, cfg)) for t in tasks]
+    stage_tables += [(f"table_stages_{t}_heldout", f"Stages: {t}, held-out, seed {cfg.primary_seed} ({stats})",
+                      table_stages(summary, t, cfg, cfg.heldout_split)) for t in heldout_tasks]
+    failure_tables = [(f"table_failures_{t}", f"Failures: {t}, primary, seed {cfg.primary_seed}, by the last stage "
+                       "reached and by category", table_failures(summary, t, cfg)) for t in tasks]
+    failure_tables += [(f"table_failures_{t}_heldout", f"Failures: {t}, held-out, seed {cfg.primary_seed}, by the "
+                        "last stage reached and by category", table_failures(summary, t, cfg, cfg.heldout_split))
+                       for t in heldout_tasks]
     tables = [
         ("table2_reach_success", "Table II: reach and success", table_reach_success(summary, cfg)),
+        *stage_tables,
         ("table3_slopes", "Table III: tracking slopes β with 95 % bootstrap intervals over placements",
          table_slopes(slopes, cfg)),
         ("table6_controls", "Table VI: three-seed controls, counts ordered by training seed "
          + "/".join(map(str, cfg.seeds)), table_controls(summary, cfg)),
+        ("table6_controls_by_seed", f"Table VI by training seed ({stats.replace('baseline', 'control')})",
+         table_controls_by_seed(summary, cfg)),
         ("table_heldout", "Held-out interaction (in-hull placements)", table_heldout(summary, cfg)),
         ("table4_sim_success", "Table IV: simulation task success across evaluation seeds "
          + "/".join(map(str, cfg.eval_seeds)) + " (mean ± SD of the per-seed rates; pooled counts)",
@@ -604,6 +746,7 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
                        measures=cfg.sim_stage_measures)),
         ("table_approach", "Approach: minimum fingertip distance (first 12 s) and failure phase",
          table_approach(summary, cfg)),
+        *failure_tables,
         ("table_attention", "Attention localisation before first tactile activation (first 9 s)",
          table_attention(att, cfg)),
         ("table_coverage", "Label coverage", table_coverage(coverage)),

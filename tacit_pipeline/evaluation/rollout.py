@@ -160,27 +160,78 @@ def _object_poses(env) -> np.ndarray | None:
     return np.asarray(fn(), dtype=np.float64).reshape(-1, 7) if callable(fn) else None
 
 
+QUATERNION = ("w", "x", "y", "z")
+
+
+def _truth_row(env, pose: np.ndarray | None) -> dict:
+    """One log row's simulator truth for the stage rules (never a policy input): ``hand_contact`` (arm 0's hand
+    touching a movable object, ``env.hand_contacts()``; a two-arm env adds ``hand_contact_arm1``), ``obj_speed``
+    (the largest object speed, m/s, the env's quasi-static input) and each object's orientation
+    ``obj_qw/qx/qy/qz`` (``obj1_q*`` for a second object); an env without these methods gives none of them."""
+    row: dict = {}
+    contacts = getattr(env, "hand_contacts", None)
+    if callable(contacts):
+        c = np.asarray(contacts(), dtype=bool).reshape(-1)
+        row.update({"hand_contact" if a == 0 else f"hand_contact_arm{a}": bool(v) for a, v in enumerate(c)})
+    speed = getattr(env, "object_speed", None)
+    if callable(speed):
+        row["obj_speed"] = float(speed())
+    for k, p in enumerate(() if pose is None else pose):
+        row.update({f"{'obj' if k == 0 else f'obj{k}'}_q{a}": p[3 + i] for i, a in enumerate(QUATERNION)})
+    return row
+
+
 def _has_stages(env) -> bool:
-    from tacit_pipeline.sim.tasks import BIMANUAL_TASKS, PAIR_TASKS
+    from tacit_pipeline.sim.tasks import TASK_STAGES
 
-    return getattr(env, "task", None) in PAIR_TASKS + BIMANUAL_TASKS and callable(getattr(env, "object_poses", None))
+    return getattr(env, "task", None) in TASK_STAGES and all(
+        callable(getattr(env, m, None)) for m in ("object_poses", "hand_contacts", "object_speed"))
 
 
-def _is_bimanual(env) -> bool:
-    from tacit_pipeline.sim.tasks import BIMANUAL_TASKS
+def log_objects(log: pd.DataFrame) -> np.ndarray:
+    """(T, K, 7) object poses of one trial's log rows (step order): ``obj_x/y/z`` + ``obj_qw/qx/qy/qz``, then
+    ``obj1_*`` when the log has a second object."""
+    prefixes = ["obj"] + (["obj1"] if "obj1_x" in log else [])
+    cols = [f"{p}_{a}" for p in prefixes for a in AXES + tuple(f"q{q}" for q in QUATERNION)]
+    missing = [c for c in cols if c not in log]
+    if missing:
+        raise ValueError(f"trial log: column '{missing[0]}': missing (expected the object poses the stage rules read)")
+    return log[cols].to_numpy(dtype=np.float64).reshape(len(log), len(prefixes), 7)
 
-    return getattr(env, "task", None) in BIMANUAL_TASKS
+
+def log_stage_columns(task: str, log: pd.DataFrame, task_config, basket_xy=None) -> dict[str, np.ndarray]:
+    """``stage_columns`` of one trial from its log rows alone (step order): the object poses (``log_objects``),
+    the hand contacts ``hand_contact`` [``hand_contact_arm1``], ``tactile_now`` and ``obj_speed``; handover
+    also takes the reset's ``basket_xy``."""
+    from tacit_pipeline.sim.tasks import BIMANUAL_TASKS, SINGLE_TASKS
+
+    cols = ["hand_contact"] + (["hand_contact_arm1"] if task in BIMANUAL_TASKS else [])
+    cols += ["tactile_now", "obj_speed"] if task in SINGLE_TASKS else []
+    missing = [c for c in cols if c not in log]
+    if missing:
+        raise ValueError(f"trial log ({task}): column '{missing[0]}': missing (expected the per-step truth the stage "
+                         "rules read)")
+    contacts = log[cols[:2 if task in BIMANUAL_TASKS else 1]].to_numpy(dtype=bool)
+    extra = ({"tactile": log["tactile_now"].to_numpy(dtype=bool), "speeds": log["obj_speed"].to_numpy(dtype=float)}
+             if task in SINGLE_TASKS else {})
+    return stage_columns(task, log_objects(log), task_config, contacts=contacts,
+                         basket_xy=basket_xy if task in BIMANUAL_TASKS else None, **extra)
 
 
 def stage_columns(task: str, objects: np.ndarray, task_config, contacts=None,
-                  basket_xy=None) -> dict[str, np.ndarray]:
+                  basket_xy=None, tactile=None, speeds=None) -> dict[str, np.ndarray]:
     """Per-step ``stage_<name>`` flags (T,) of a trajectory ``objects`` (T, K, 7): True from the first
     step ``t`` where ``sim.tasks.stage_metrics(task, objects[: t + 1], task_config)[name]`` holds (handover:
     with ``contacts[: t + 1]``, the per-step per-hand jug contacts (T, 2), and the reset's ``basket_xy``). The
     stage metrics are "reached at some frame" measures (a longer prefix never un-reaches one), so the first
-    step is found by bisection over prefixes (O(T log T), not a metric call per step)."""
-    from tacit_pipeline.sim.tasks import stage_metrics
+    step is found by bisection over prefixes (O(T log T), not a metric call per step). Ball and peg
+    (``sim.tasks.stage_frames``, with ``contacts`` (T,) or (T, 1), ``tactile`` (T,) and ``speeds`` (T,)) give
+    their per-step flags directly."""
+    from tacit_pipeline.sim.tasks import SINGLE_TASKS, stage_frames, stage_metrics
 
+    if task in SINGLE_TASKS:
+        flags = stage_frames(task, objects, task_config, contacts=contacts, tactile=tactile, speeds=speeds)
+        return {f"stage_{k}": v for k, v in flags.items()}
     o = np.asarray(objects, dtype=np.float64)
     T = o.shape[0]
     c = None if contacts is None else np.asarray(contacts, dtype=bool)
@@ -247,9 +298,6 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
         policy.reset()
 
     rows: list[dict] = []
-    poses: list[np.ndarray] = []  # per logged frame, (K, 7) object poses (two-object tasks' obj1_* and stages)
-    contacts: list[np.ndarray] = []  # two-arm tasks: per logged frame, each hand touching the object (stages)
-    bimanual = _is_bimanual(env)
     seen = False
     success = False
     with torch.random.fork_rng(devices=[]), torch.inference_mode():
@@ -261,12 +309,9 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
         for step in range(config.n_steps + 1):
             row = _frame_row(frame, np.asarray(env.object_position(), dtype=np.float64), config)
             pose = _object_poses(env)
-            if bimanual:
-                contacts.append(np.asarray(env.hand_contacts(), dtype=bool).reshape(2))
-            if pose is not None:
-                poses.append(pose)
-                if len(pose) > 1:
-                    row.update({f"obj1_{a}": pose[1, i] for i, a in enumerate(AXES)})
+            if pose is not None and len(pose) > 1:
+                row.update({f"obj1_{a}": pose[1, i] for i, a in enumerate(AXES)})
+            row.update(_truth_row(env, pose))
             now = tactile_now(frame, config)
             seen = seen or now
             row.update(step=step, tactile_now=now, tactile_active=seen)
@@ -293,9 +338,8 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
             success = success or bool(env.success())
 
     df = pd.DataFrame(rows)
-    if _has_stages(env):
-        extra = {"contacts": np.stack(contacts), "basket_xy": env.basket_xy()} if bimanual else {}
-        for name, col in stage_columns(env.task, np.stack(poses), env.config.task, **extra).items():
+    if _has_stages(env):  # from the logged rows alone (log_stage_columns)
+        for name, col in log_stage_columns(env.task, df, env.config.task, basket_xy=env.basket_xy()).items():
             df[name] = col
     for k, v in meta.items():
         df[k] = v

@@ -134,6 +134,14 @@ class TaskConfig:
     transfer_clearance: float = 0.03
     transfer_hold_steps: int = 10
     jug_lift_height: float = 0.05  # stage "jug lifted": the jug centre this far above its first-frame height
+    # stages of ball and peg (ours: the paper scores its real trials from video and gives these tasks no fixed stage
+    # metrics; ``tasks.ball_stage_frames`` / ``peg_stage_frames``): "grasped" = the hand touches the object and its
+    # centre is over ``grasp_rise`` above its first-frame height (off the table); "lifted" = its centre over
+    # ``stage_lift_height`` above that height; ball "over the basket" = lifted with its centre within
+    # ``over_basket_radius`` (xy) of the basket centre (the basket's inner half-width is 90 mm)
+    grasp_rise: float = 0.01
+    stage_lift_height: float = 0.03
+    over_basket_radius: float = 0.10
     quasi_static_speed: float = 0.03  # object speed (m/s) below which a step counts as quasi-static
     success_hold_steps: int = 10  # consecutive control steps the criterion must hold
 

@@ -115,7 +115,7 @@ class SimEnv:
         self._basket_mocap = (int(self.model.body_mocapid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY,
                                                                             BASKET_BODY)])
                               if task in BIMANUAL_TASKS else None)
-        self._hand_geoms, self._object_geoms = self._contact_geoms() if self.arms == 2 else ([], np.zeros(0, bool))
+        self._hand_geoms, self._object_geoms = self._contact_geoms()  # each hand's geoms and the objects' (contacts)
         self._transfer_streak = 0
         self._transferred = False
         self._ctrl_lo = self.model.actuator_ctrlrange[:, 0].copy()
@@ -145,14 +145,15 @@ class SimEnv:
             return inside[np.asarray(m.geom_bodyid)]
 
         bid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
-        hands = [under(bid(f"{p}palm_body")) for p in ARM_PREFIXES[:self.arms]]
+        hands = [under(bid(f"{p}palm_body")) for p in (ARM_PREFIXES[:self.arms] if self.arms > 1 else ("",))]
         objects = np.zeros(m.ngeom, bool)
         for n in self.object_names:
             objects |= under(bid(n))
         return hands, objects
 
     def hand_contacts(self) -> np.ndarray:
-        """Two-arm tasks: (arms,) bool, each hand touching a movable object now (MuJoCo contacts)."""
+        """(arms,) bool, each hand (every geom under its palm body, fingers included) touching a movable object
+        now (MuJoCo contacts): the jug of handover's transfer rule, and the ball / peg stages' hand contact."""
         out = np.zeros(self.arms, bool)
         for i in range(self.data.ncon):
             g1, g2 = self.data.contact[i].geom1, self.data.contact[i].geom2

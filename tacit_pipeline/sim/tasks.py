@@ -583,12 +583,27 @@ def success_over(task: str, objects: np.ndarray, speeds: np.ndarray, cfg: TaskCo
         if contacts is None:
             raise ValueError("sim handover: field contacts: expected (T, 2) per-hand jug contact, got None")
         return handover_success(objects, speeds, contacts, _fixture_xy(task, fixture_xy), cfg)
+    return bool(np.any(success_frames(task, objects, speeds, cfg, fixture_xy)))
+
+
+def success_frames(task: str, objects: np.ndarray, speeds: np.ndarray, cfg: TaskConfig, fixture_xy=None) -> np.ndarray:
+    """Per frame (T,) bool: the simulation success rule (Paper §IV-D) decided by that frame, i.e. True from the
+    frame whose streak of endpoint geometry (``endpoint_ok``) while quasi-static (``speeds`` (T,), the largest
+    object speed) reaches ``success_hold_steps``, the step at which the env's latched ``success()`` turns True.
+    ``objects`` (T, K, 7). Not for handover (``handover_success`` needs the per-hand contacts)."""
+    if task in BIMANUAL_TASKS:
+        raise ValueError("sim handover: field task: expected a one-arm task (handover success is handover_success)")
+    o, v = np.asarray(objects, float), np.asarray(speeds, float)
+    if v.shape != (len(o),):
+        raise ValueError(f"sim {task}: field speeds: expected ({len(o)},) per-step object speed, got {v.shape}")
+    out = np.zeros(len(o), bool)
     streak = 0
-    for poses, speed in zip(np.asarray(objects, float), np.asarray(speeds, float)):
+    for t, (poses, speed) in enumerate(zip(o, v)):
         streak = success_streak(streak, endpoint_ok(task, poses, cfg, fixture_xy), quasi_static(speed, cfg))
         if streak >= cfg.success_hold_steps:
-            return True
-    return False
+            out[t:] = True
+            break
+    return out
 
 
 def fruit_stages(objects: np.ndarray, cfg: TaskConfig) -> dict[str, bool]:
@@ -631,13 +646,136 @@ def peg_grid_stages(objects: np.ndarray) -> dict[str, bool]:
 
 STAGE_TASKS = PAIR_TASKS + GRID_TASKS + BIMANUAL_TASKS  # Table V's tasks with stage metrics, and handover
 
+# ball and peg stages (ours: the paper scores its real ball and peg trials from video, by stage; the simulator
+# knows every pose, so each stage is a rule over the trial's truth, which the policy never sees)
+BALL_STAGES = ("touched", "grasped", "lifted", "over_basket", "released_inside", "placed")
+PEG_STAGES = ("touched", "grasped", "lifted", "moved", "above_hole", "inserted")
+SUCCESS_STAGES = {"ball": BALL_STAGES[-1], "peg": PEG_STAGES[-1]}  # the stage that is the task's success rule
+# every task's stage names, in the order a trial progresses through them
+TASK_STAGES: dict[str, tuple[str, ...]] = {
+    "ball": BALL_STAGES, "peg": PEG_STAGES, "fruit": ("orange_lifted", "lime_lifted"),
+    "cube": ("cube1_lift_or_stack", "cube1_stack", "cube2_lift_or_stack"), "peg_grid": ("peg_moved",),
+    "handover": ("jug_lifted", "transferred", "in_basket"),
+}
+# the stages a failed trial's "last stage reached" is read along (peg's "moved", Table VI's displacement measure,
+# is counted beside the chain: a lift always moves the peg, a push moves it without a grasp)
+STAGE_CHAINS: dict[str, tuple[str, ...]] = {**TASK_STAGES, "peg": tuple(s for s in PEG_STAGES if s != "moved")}
+# the stage(s) that mean the hand has secured an object (any of them): the paper's failure categories split
+# post-arrival failures there (peg_grid's only stage is Table V's displacement, its closest to a secured peg)
+SECURED_STAGES: dict[str, tuple[str, ...]] = {
+    "ball": ("grasped",), "peg": ("grasped",), "fruit": ("orange_lifted", "lime_lifted"),
+    "cube": ("cube1_lift_or_stack",), "peg_grid": ("peg_moved",), "handover": ("jug_lifted",),
+}
 
-def stage_metrics(task: str, objects: np.ndarray, cfg: TaskConfig, contacts=None, basket_xy=None) -> dict[str, bool]:
-    """Table V's fixed stage metrics of a simulation task over a trajectory (T, K, 7); handover
-    (``handover_stages``) also needs ``contacts`` (T, 2) and ``basket_xy`` (2,)."""
+
+def reached_frames(flags) -> np.ndarray:
+    """Per frame (T,) bool "reached by this frame": True from the first true flag on."""
+    return np.logical_or.accumulate(np.asarray(flags, bool))
+
+
+def sequential_stages(now: dict[str, np.ndarray], chain: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Stages reached in order (ours): stage k is reached by frame t when its rule ``now[k]`` holds at some frame
+    s <= t at which stage k - 1 is already reached (the first stage needs no predecessor). Per-frame (T,) flags."""
+    out, prev = {}, None
+    for name in chain:
+        f = np.asarray(now[name], bool)
+        out[name] = reached_frames(f if prev is None else f & prev)
+        prev = out[name]
+    return out
+
+
+def grasp_frames(heights: np.ndarray, contacts: np.ndarray, cfg: TaskConfig) -> np.ndarray:
+    """Per frame (T,) bool "grasped now" (ours): a hand touches a movable object (``contacts`` (T,) or
+    (T, arms), simulator contacts) while an object's centre is over ``grasp_rise`` above its first-frame
+    height, i.e. off the table and in the hand. ``heights`` (T,) or (T, K): the objects' centre heights."""
+    h = np.asarray(heights, float)
+    h = h.reshape(len(h), -1)
+    c = np.asarray(contacts, bool)
+    c = c.reshape(len(c), -1).any(axis=1) if c.ndim > 1 else c
+    return c & (np.max(h - h[:1], axis=1) > cfg.grasp_rise)
+
+
+def _single_inputs(task: str, objects, contacts, tactile, speeds):
+    """Validated (T, 1, 7) poses and (T,) contact, tactile and speed arrays of a ball / peg trajectory."""
+    o = np.asarray(objects, float)
+    o = o[:, None] if o.ndim == 2 else o
+    if o.ndim != 3 or o.shape[1:] != (1, 7) or len(o) == 0:
+        raise ValueError(f"sim {task}: field objects: expected a non-empty (T, 1, 7) trajectory, got {o.shape}")
+    T = len(o)
+    out = [o]
+    for name, v, what in (("contacts", contacts, "hand-object contact"), ("tactile", tactile, "tactile activation"),
+                          ("speeds", speeds, "object speed")):
+        if v is None:
+            raise ValueError(f"sim {task}: field {name}: expected ({T},) per-step {what}, got None")
+        a = np.asarray(v, float if name == "speeds" else bool)
+        a = a.reshape(T, -1).any(axis=1) if name == "contacts" and a.ndim == 2 and len(a) == T else a
+        if a.shape != (T,):
+            raise ValueError(f"sim {task}: field {name}: expected ({T},) per-step {what}, got {a.shape}")
+        out.append(a)
+    return out
+
+
+def ball_stage_frames(objects, contacts, tactile, speeds, cfg: TaskConfig) -> dict[str, np.ndarray]:
+    """Ball stages (ours; Paper §IV-D scores the real ball from video), per frame (T,) "reached by this frame":
+    touched (first tactile activation, ``tactile`` (T,) any valid taxel below the activation depth), grasped
+    (``grasp_frames``), lifted (centre over ``stage_lift_height`` above its start), over_basket (lifted with the
+    centre within ``over_basket_radius`` of the basket centre in xy), released_inside (the centre inside the
+    basket volume, ``in_basket``, with no hand contact), each at or after the one before (``sequential_stages``);
+    placed is the success rule itself (``success_frames``: inside the basket, quasi-static, held). ``objects``
+    (T, 1, 7) truth poses, ``contacts`` (T,) hand touching the ball, ``speeds`` (T,) ball speed (m/s)."""
+    o, contact, touch, speed = _single_inputs("ball", objects, contacts, tactile, speeds)
+    p = o[:, 0]
+    lifted = p[:, 2] - p[0, 2] > cfg.stage_lift_height
+    near = np.linalg.norm(p[:, :2] - np.asarray(cfg.basket_center_xy), axis=1) <= cfg.over_basket_radius
+    inside = np.array([in_basket(q, cfg) for q in p])
+    now = {"touched": touch, "grasped": grasp_frames(p[:, 2], contact, cfg), "lifted": lifted,
+           "over_basket": lifted & near, "released_inside": inside & ~contact}
+    out = sequential_stages(now, BALL_STAGES[:-1])
+    out["placed"] = success_frames("ball", o, speed, cfg)
+    return out
+
+
+def peg_stage_frames(objects, contacts, tactile, speeds, cfg: TaskConfig) -> dict[str, np.ndarray]:
+    """Peg stages (ours; Paper §IV-D scores the real peg from video), per frame (T,) "reached by this frame":
+    touched, grasped, lifted as the ball's (``ball_stage_frames``), above_hole (lifted with the centre over the
+    hole's opening: within ``fixture_hole_half`` of the hole centre along x and y), each at or after the one
+    before; moved is Table VI's "peg moved" (``evaluation.metrics.moved_frames``, ``EvalConfig.moved_threshold``,
+    the trial summary's ``moved``), counted on its own; inserted is the success rule itself (``success_frames``)."""
+    from tacit_pipeline.evaluation.metrics import EvalConfig, moved_frames  # the moved threshold's owner
+
+    o, contact, touch, speed = _single_inputs("peg", objects, contacts, tactile, speeds)
+    p = o[:, 0]
+    lifted = p[:, 2] - p[0, 2] > cfg.stage_lift_height
+    over = np.all(np.abs(p[:, :2] - target_xy("peg", cfg)) < cfg.fixture_hole_half, axis=1)
+    now = {"touched": touch, "grasped": grasp_frames(p[:, 2], contact, cfg), "lifted": lifted,
+           "above_hole": lifted & over}
+    out = sequential_stages(now, STAGE_CHAINS["peg"][:-1])
+    out["moved"] = reached_frames(moved_frames(p[:, :3], EvalConfig()))
+    out["inserted"] = success_frames("peg", o, speed, cfg)
+    return {k: out[k] for k in PEG_STAGES}
+
+
+def stage_frames(task: str, objects, cfg: TaskConfig, contacts=None, tactile=None,
+                 speeds=None) -> dict[str, np.ndarray]:
+    """Ball / peg: per-frame (T,) "reached by this frame" flags of every stage (``ball_stage_frames``,
+    ``peg_stage_frames``), from per-step arrays alone (a trial log carries them)."""
     check_task(task)
-    if task not in STAGE_TASKS:
-        raise ValueError(f"sim {task}: field task: stage metrics exist for {STAGE_TASKS}")
+    if task not in SINGLE_TASKS:
+        raise ValueError(f"sim {task}: field task: per-frame stage rules exist for {SINGLE_TASKS}")
+    fn = ball_stage_frames if task == "ball" else peg_stage_frames
+    return fn(objects, contacts, tactile, speeds, cfg)
+
+
+def stage_metrics(task: str, objects: np.ndarray, cfg: TaskConfig, contacts=None, basket_xy=None, tactile=None,
+                  speeds=None) -> dict[str, bool]:
+    """Stage metrics of a task over a trajectory (T, K, 7): a stage counts when reached at some frame. Table V's
+    (fruit, cube, peg_grid); handover (``handover_stages``) also needs ``contacts`` (T, 2) and ``basket_xy`` (2,);
+    ball and peg (``stage_frames``) need ``contacts`` (T,), ``tactile`` (T,) and ``speeds`` (T,)."""
+    check_task(task)
+    if task not in TASK_STAGES:
+        raise ValueError(f"sim {task}: field task: stage metrics exist for {tuple(TASK_STAGES)}")
+    if task in SINGLE_TASKS:
+        return {k: bool(v[-1]) for k, v in stage_frames(task, objects, cfg, contacts, tactile, speeds).items()}
     if task in BIMANUAL_TASKS:
         if contacts is None:
             raise ValueError("sim handover: field contacts: expected (T, 2) per-hand jug contact, got None")
