@@ -77,7 +77,8 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
                           f"{split} placement of the task (ball/peg: {'4 held-out' if split == 'heldout' else '5'} "
                           f"cases; fruit/cube: {'16 held-out' if split == 'heldout' else '25 joint'} cases) x "
                           "settings.eval_trials(task) sweeps x the evaluation seeds 0, 1, 42, 30 s at the "
-                          "task's rate; fruit/cube logs add obj1_* and per-step stage_* columns.")
+                          "task's rate; every log has per-step stage_* columns (docs/evaluation.md), fruit/cube "
+                          "logs add obj1_*.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         policy, seed = partition_policy_seed(context)
         ckpt = checkpoint_dir(settings, task, policy, seed) / "checkpoint.pt"
@@ -140,7 +141,9 @@ def report_asset(task: str) -> dg.AssetsDefinition:
               deps=[dg.AssetKey([task, "rollouts"]), dg.AssetKey([task, "heldout_rollouts"]),
                     dg.AssetKey([task, "label_coverage"])],
               description="The paper's Tables II, III, VI, the held-out table, label coverage and the figures, "
-                          "from whichever rollouts of this task exist (missing cells show as —).")
+                          "with a stage table (counts, Wilson intervals, TACIT's Fisher p) and a failure table "
+                          "(last stage reached, the paper's categories) per task, from whichever rollouts of this "
+                          "task exist (missing cells show as —).")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         base = settings.layout().rollouts_dir(task, settings.profile)
         logs, files = read_rollout_logs(settings, [task])

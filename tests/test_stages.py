@@ -283,7 +283,8 @@ def test_failure_table_counts_by_last_stage_and_category():
     tacit, a2 = t.loc["TACIT"], t.loc["A2 3D VT fusion"]
     assert (tacit["Trials"], tacit["Success"], a2["Trials"], a2["Success"]) == ("6", "2", "4", "0")
     assert [tacit[f"Last: {s}"] for s in ("none", "touched", "grasped", "lifted", "over the basket",
-                                          "released inside", "placed")] == ["1", "1", "0", "1", "1", "0", "0"]
+                                          "released inside")] == ["1", "1", "0", "1", "1", "0"]
+    assert "Last: placed" not in t  # the success rule: never a failed trial's last stage
     assert [a2[f"Last: {s}"] for s in ("none", "touched")] == ["3", "1"]
     assert [tacit[c] for c in ("Wrong location (pre-arrival)", "Reached, not secured", "Secured, not placed",
                                "Out of time, still holding")] == ["1", "1", "1", "1"]

@@ -319,15 +319,17 @@ def table_failures(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportC
                    split: str | None = None) -> pd.DataFrame:
     """Failure table of one task (ours, the paper's categories from the stages): per main policy on ``split``
     (default primary) at seed ``primary_seed``, the trials, the successes, the failed trials by the last stage
-    of the task's chain they reached (``sim.tasks.STAGE_CHAINS``; "none": not even the first) and by category
+    of the task's chain they reached (``sim.tasks.STAGE_CHAINS``, less the success stage; "none": not even the
+    first) and by category
     (``metrics.failure_category``: wrong location = pre-arrival; reached, not secured; secured, not placed /
     inserted; out of time while still holding). Trials whose logs lack the stages count under "stages not
     logged" (a column shown only when some trial needs it)."""
-    from tacit_pipeline.sim.tasks import STAGE_CHAINS
+    from tacit_pipeline.sim.tasks import STAGE_CHAINS, SUCCESS_STAGES
 
     s = _split(summary, split or cfg.primary_split, cfg)
     s = s[(s["task"] == task) & (s["seed"] == cfg.primary_seed)] if not s.empty else s
-    chain = ["none"] + list(STAGE_CHAINS.get(task, ()))
+    # a failed trial never reaches the stage that is the success rule itself (ball's placed, peg's inserted)
+    chain = ["none"] + [c for c in STAGE_CHAINS.get(task, ()) if c != SUCCESS_STAGES.get(task)]
     last_cols = [f"Last: {MEASURE_LABELS.get(f'{ev.STAGE_PREFIX}{c}', c)}" for c in chain] + ["Last: not logged"]
     cat_cols = [CATEGORY_LABELS[c].format(done=TASK_DONE.get(task, "completed")) for c in ev.FAILURE_CATEGORIES]
     cols = ["Trials", "Success"] + last_cols + cat_cols

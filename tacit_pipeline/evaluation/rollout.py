@@ -31,13 +31,16 @@ the three sensed fingertip centres (a two-arm task, handover: arm 0's as ``palm_
 valid taxel depth below the activation depth in this frame), ``tactile_active`` (activation seen in this
 frame or before, as INTERFACES.md defines it), ``replan`` (the policy was called on this
 frame), attention centroid/peak of arm 0 on replanning frames (NaN elsewhere and for
-policies without attention), the trial-level ``success`` and the trial's ``horizon_s``. For a task with
-stage metrics (``sim.tasks.stage_metrics``: fruit, cube, handover) one bool column ``stage_<name>`` per stage: the
-stage reached by that step, i.e. ``stage_metrics`` over the objects' trajectory from the reset frame up to
-the step (computed once the trial ends, from the logged object poses and, for handover, the per-hand jug
-contacts ``env.hand_contacts()`` recorded each step and the reset's ``env.basket_xy()``; a log with a stage column for a
-task ball or peg never has them). Success is the env's own rule (``env.success()``: the task's endpoint
-held while quasi-static).
+policies without attention), the trial-level ``success`` and the trial's ``horizon_s``. Simulator truth for
+the stage rules (``_truth_row``; never a policy input): ``hand_contact`` (arm 0's hand touching a movable
+object, ``env.hand_contacts()``; two-arm: ``hand_contact_arm1`` too), ``obj_speed`` (the largest object
+speed, the env's quasi-static input) and ``obj_qw/qx/qy/qz`` (``obj1_q*``), the objects' orientations. Every
+task has stage metrics (``sim.tasks.stage_metrics``: ball, peg, fruit, cube, peg_grid, handover): one bool
+column ``stage_<name>`` per stage, the stage reached by that step, computed once the trial ends from the
+logged rows alone (``log_stage_columns``: the object poses, hand contacts, ``tactile_now`` and ``obj_speed``,
+and for handover the reset's ``env.basket_xy()``). Success is the env's own rule (``env.success()``: the task's
+endpoint held while quasi-static); ball's ``stage_placed`` and peg's ``stage_inserted`` are that rule over the
+logged poses and speeds.
 """
 from __future__ import annotations
 

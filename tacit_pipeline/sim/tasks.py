@@ -44,6 +44,18 @@ inside the hole (peg_grid: the hole where its configuration put the fixture, rel
 pose); both fruits inside the basket (containment); the tower base / cube 1 / cube 2 in
 relative pose (stacked).
 
+Stages (``stage_metrics``; per frame ``stage_frames`` for ball and peg): Table V's fixed stage metrics for
+fruit, cube and peg_grid, handover's, and ours for ball and peg (the paper scores its real ball and peg trials
+by stage from video). Ball: touched (first tactile activation), grasped (the hand touches the ball and it is
+off the table: centre over ``grasp_rise`` above its start), lifted (centre over ``stage_lift_height`` above its
+start), over_basket (lifted within ``over_basket_radius`` of the basket centre in xy), released_inside (inside
+the basket volume, the hand not touching it), each reached at or after the one before, and placed, the success
+rule itself. Peg: touched, grasped, lifted as the ball's, above_hole (lifted over the hole's opening), in
+order; moved (Table VI's "peg moved", counted on its own) and inserted (the success rule). Every rule reads
+only per-step arrays a trial log carries: the object poses, the hand-object contacts, the tactile activation
+and the object speed (simulator truth the policy never sees). ``STAGE_CHAINS`` orders each task's stages for
+a failed trial's "last stage reached", ``SECURED_STAGES`` names the stages that mean an object is in hand.
+
 Geom groups: 0 static scene, 1 robot, 2 movable objects, 3 invisible helpers.
 """
 from __future__ import annotations
