@@ -109,6 +109,7 @@ def test_train_rollout_report(labelled, env):
     assert sorted(logs.placement.unique()) == [0, 1, 2, 3, 4]
     assert logs.groupby("trial").time.max().max() <= 1.5 + 1e-6
     assert np.isfinite(logs.loc[logs.replan, "attn_peak_x"]).all()
+    assert {"hand_contact", "obj_speed", "obj_qw", "stage_touched", "stage_placed"} <= set(logs)  # the stages' truth
     out = materialize(env, "ball/learning_curves", "tacit_oracle")  # oracle: truth reaches training and rollouts
     assert "RUN_SUCCESS" in out and "curve trial 5/5" in out
     curve = pd.read_csv(labelled / "curves" / "cpu" / "tacit_oracle" / "learning_curve.csv")
@@ -118,4 +119,7 @@ def test_train_rollout_report(labelled, env):
     report = Path(env["TACIT_REPORTS_DIR"]) / "ball" / "report.md"
     text = report.read_text()
     assert "Table II" in text and "TACIT" in text
+    assert "## Stages: ball, primary" in text and "## Failures: ball, primary" in text  # from the stage columns
+    stages = pd.read_csv(Path(env["TACIT_REPORTS_DIR"]) / "ball" / "table_stages_ball.csv", index_col=0)
+    assert stages.loc["touched", "TACIT"].endswith("%)") and stages.loc["touched", "TACIT"].split("/")[1][0] == "5"
     assert "Learning curves" in text and "TACIT oracle" in text

@@ -354,6 +354,8 @@ def test_report_of_logs_without_stage_columns_says_so(tmp_path):
     log = t.log("ball").drop(columns=[c for c in t.log("ball") if c.startswith("stage_") or c == "hand_contact"])
     s = ev.summarise_trials(log)
     assert s.iloc[0]["failure"] == "unstaged" and pd.isna(s.iloc[0]["last_stage"])
+    st = rp.table_stages(s, "ball", RCFG)
+    assert st.loc["lifted", "TACIT"] == "—" and st.loc["placed", "TACIT"].startswith("0/1 ")  # placed = success
     f = rp.table_failures(s, "ball", RCFG)
     assert f.loc["TACIT", "Last: not logged"] == "1" and f.loc["TACIT", "Post-arrival, stages not logged"] == "1"
 

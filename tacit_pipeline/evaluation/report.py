@@ -301,15 +301,21 @@ def table_stages(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportCon
     """Stage table of one task (ours; beside Tables II and IV): per stage (rows: reached, the task's stages,
     success) each main policy's count on ``split`` (default primary) at seed ``primary_seed`` with its Wilson
     95 % interval, and the two-sided Fisher exact p of the reference policy (TACIT) against each baseline. A
-    policy without trials, or a log without the stage, renders "—"."""
+    policy without trials, or a log without the stage, renders "—" (the success stage, placed / inserted, is
+    the success rule itself: a log without it counts the trial's ``success``)."""
     s = _split(summary, split or cfg.primary_split, cfg)
     s = s[(s["task"] == task) & (s["seed"] == cfg.primary_seed)] if not s.empty else s
     base = [p for p in cfg.main_policies if p != cfg.reference_policy]
     cols = [_label(p) for p in cfg.main_policies] + [f"p, {_label(cfg.reference_policy)} vs. {_label(b)}"
                                                      for b in base]
+    from tacit_pipeline.sim.tasks import SUCCESS_STAGES
+
+    # the stage that is the success rule falls back on the trial's success where a log predates the stages
+    done = f"{ev.STAGE_PREFIX}{SUCCESS_STAGES[task]}" if task in SUCCESS_STAGES else None
     rows, index = [], []
     for m in _stage_measures(task):
-        counts = {p: _counts(s[s["policy"] == p] if not s.empty else s, m) for p in cfg.main_policies}
+        groups = {p: s[s["policy"] == p] if not s.empty else s for p in cfg.main_policies}
+        counts = {p: _counts(g, m) or (_counts(g, "success") if m == done else None) for p, g in groups.items()}
         rows.append(_count_row(counts, cfg.reference_policy, base, cfg))
         index.append(MEASURE_LABELS.get((task, m), MEASURE_LABELS.get(m, m)))
     return pd.DataFrame(rows, index=pd.Index(index, name="Stage"), columns=cols)
