@@ -413,6 +413,10 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
         except ValueError as exc:
             raise ValueError(f"trial {dict(zip(keys, key))}: {exc}") from None
     out = pd.DataFrame(rows)
+    if "held_at_end" in out:  # True / False, or missing without contact columns: a nullable bool column
+        out["held_at_end"] = out["held_at_end"].astype("boolean")
+    if "last_stage" in out:  # a stage name, or missing (NaN) when no stage was reached
+        out["last_stage"] = out["last_stage"].astype("str")
     med_keys = [k for k in keys if k != "trial"] + ["placement"]
     for a in ("x", "y"):
         out[f"o_{a}"] = out.groupby(med_keys)[f"obj0_{a}"].transform("median")

@@ -34,6 +34,7 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from tacit_pipeline.common.atomic import atomic_dir_write, ensure_dir_store
@@ -45,7 +46,7 @@ CELL_FIELDS = ("task", "split", "policy", "seed")
 SUMMARY_FILE = "trials.csv"
 RECORD_FILE = "run.json"
 RECORD_FIELDS = ("format", "key", "digest", "design", "settings", "provenance", "run_id", "trials", "columns")
-KINDS = ("bool", "int", "float", "str")
+KINDS = ("bool", "boolean", "int", "float", "str")  # boolean: nullable (True, False or empty)
 RUN_ID_COLUMN = "run_id"  # the per-step log's column naming the run whose summary was stored
 SOURCE_COLUMN = "source"  # the selected summaries' column naming where each trial came from
 LOCAL_LABEL = "local log "  # source prefix of a per-step log without a stored summary
@@ -98,7 +99,9 @@ def new_run_id(config: StoreConfig = StoreConfig()) -> str:
 
 
 def column_kind(series: pd.Series) -> str:
-    """How a summary column is written and read back: bool, int, float or str."""
+    """How a summary column is written and read back: bool, boolean (nullable), int, float or str."""
+    if isinstance(series.dtype, pd.BooleanDtype):
+        return "boolean"
     if pd.api.types.is_bool_dtype(series):
         return "bool"
     if pd.api.types.is_integer_dtype(series):
@@ -173,13 +176,14 @@ def _bad(path: Path, field: str, expected: str, got) -> ValueError:
 
 def _parse(values: pd.Series, kind: str, path: Path, column: str) -> pd.Series:
     """The CSV text of one column as ``kind``; a value that is not one is a one-line error."""
-    if kind == "bool":
+    if kind in ("bool", "boolean"):
         table = {"True": True, "False": False, "true": True, "false": False}
-        bad = ~values.isin(list(table))
+        nullable = kind == "boolean"
+        bad = ~values.isin(list(table) + ([""] if nullable else []))
         if bad.any():
             i = int(bad.to_numpy().nonzero()[0][0])
-            raise _bad(path, column, f"True or False (row {i + 1})", values.iloc[i])
-        return values.map(table).astype(bool)
+            raise _bad(path, column, f"True or False{' or empty' if nullable else ''} (row {i + 1})", values.iloc[i])
+        return values.map(table).astype("boolean") if nullable else values.map(table).astype(bool)
     if kind in ("int", "float"):
         num = pd.to_numeric(values.where(values != "", None), errors="coerce")
         bad = num.isna() & (values != "") if kind == "float" else num.isna()
@@ -190,7 +194,7 @@ def _parse(values: pd.Series, kind: str, path: Path, column: str) -> pd.Series:
             raise _bad(path, column, f"{'an integer' if kind == 'int' else 'a number or empty'} (row {i + 1})",
                        values.iloc[i])
         return num.astype("int64") if kind == "int" else num.astype("float64")
-    return values.astype(object).astype(str)
+    return values.where(values != "", np.nan).astype("str")  # empty: missing, as written
 
 
 def _check_record(rec, path: Path, name: str | None, task: str | None, config: StoreConfig) -> dict:
