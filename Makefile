@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 export DAGSTER_HOME ?= $(CURDIR)/.dagster_home
 export MPLBACKEND := Agg
 
-.PHONY: env lock run lint test bench validate dev reproduce curves sim clean postgres-server
+.PHONY: env lock run lint test test-fast bench validate dev reproduce curves sim clean postgres-server
 
 env: $(STAMP)
 
@@ -73,6 +73,11 @@ postgres-server:
 TEST_WORKERS ?= 2
 test: lint postgres-server
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+
+# the same, without the tests marked slow (end-to-end runs, closed loops, training loops, simulated
+# demonstrations, Dagster subprocesses and materialisations): under a minute on this machine. make test runs them all
+test-fast: lint
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
 
 bench: env
 	$(BIN)/python -m benchmarks.run

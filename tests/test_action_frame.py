@@ -71,6 +71,7 @@ def test_bad_action_frame_is_refused():
         dataclasses.replace(PolicyConfig(), action_frame="delta").validate()
 
 
+@pytest.mark.slow
 def test_relative_policy_trains_saves_and_loads(tmp_path):
     path = write_training_set(tmp_path / "t.zarr", tiny_policy_config("tacit"))
     tc = tiny_train_config(steps=4)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dagster as dg
 import numpy as np
+import pytest
 
 from assets.definitions import defs
 from assets.resources import TacitSettings
@@ -11,6 +12,8 @@ from tacit_pipeline.episodes.format import write_episode
 
 from .factories import tree_digest
 from .label_factories import make_episode, schedule
+
+pytestmark = pytest.mark.slow  # every test materialises the raw and label assets in process
 
 SELECTION = [dg.AssetKey(["ball", a]) for a in ("raw_demonstrations", "labels", "label_coverage")]
 

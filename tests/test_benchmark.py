@@ -66,12 +66,14 @@ def test_sim_plan_trains_a1_a2_tacit_on_every_benchmark_task():
     assert all(t in DEFAULT_TASKS for stage in stages("default") for sel, _ in stage for t in [sel.split("/")[0]])
 
 
+@pytest.mark.slow
 def test_fruit_labels_carry_theta_on_20(run):
     settings, _ = run
     for path in (settings.layout().labels(TASK), settings.layout().training_set(TASK)):
         assert read_observation_record(path)["config"]["events"]["theta_on"] == 20
 
 
+@pytest.mark.slow
 def test_fruit_trials_log_both_objects_and_stages(run):
     settings, _ = run
     for split in ("primary", "heldout"):
@@ -85,6 +87,7 @@ def test_fruit_trials_log_both_objects_and_stages(run):
             assert np.all(np.diff(log[f"stage_{name}"].to_numpy().astype(int)) >= 0)
 
 
+@pytest.mark.slow
 def test_benchmark_report_fills_table_iv_for_fruit(run):
     settings, report = run
     table = pd.read_csv(f"{settings.reports_dir}/benchmark/table4_sim_success.csv", index_col=0)
@@ -114,6 +117,7 @@ def test_stage_columns_match_stage_metrics_of_each_prefix():
         assert {k: bool(v[t]) for k, v in cols.items()} == {f"stage_{k}": v for k, v in ref.items()}
 
 
+@pytest.mark.slow
 def test_cube_trial_logs_its_stages_and_ball_logs_none():
     from tacit_pipeline.evaluation.rollout import RolloutConfig, run_trial
     from tacit_pipeline.sim.env import SimEnv

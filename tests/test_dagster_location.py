@@ -11,6 +11,8 @@ import time
 import urllib.request
 from pathlib import Path
 
+import pytest
+
 from assets.instance import write_instance_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,6 +34,7 @@ def _env(tmp_path) -> dict:
     return env
 
 
+@pytest.mark.slow
 def test_definitions_validate(tmp_path):
     r = subprocess.run([str(BIN / "dagster"), "definitions", "validate", "-m", "assets.definitions"],
                        cwd=ROOT, env=_env(tmp_path), capture_output=True, text=True, timeout=300)
@@ -47,6 +50,7 @@ def test_defs_expose_every_stage():
         assert f"{task}/raw_demonstrations" in keys
 
 
+@pytest.mark.slow
 def test_dagster_dev_serves_asset_keys(tmp_path):
     port = _free_port()
     env = _env(tmp_path)

@@ -63,6 +63,7 @@ def no_obs(frame, calib):
     return {}
 
 
+@pytest.mark.slow
 def test_policy_replaying_the_demo_actions_tracks_the_demo(demo):
     r = run_from_demo_start(SimEnv("ball", small_config()), ReplayChunks(demo.action), no_obs, demo)
     assert r.deviation_mm.shape == (demo.n_frames,) and r.deviation_mm[0] == 0.0
@@ -70,6 +71,7 @@ def test_policy_replaying_the_demo_actions_tracks_the_demo(demo):
     assert r.success is True and r.demo_success is True and r.reach is True
 
 
+@pytest.mark.slow
 def test_policy_holding_home_deviates_by_the_demo_palm_displacement(demo):
     cfg = DemoStartConfig(deviation_threshold_mm=100.0)
     r = run_from_demo_start(SimEnv("ball", small_config()), hold_home, no_obs, demo, cfg)
@@ -84,6 +86,7 @@ def test_policy_holding_home_deviates_by_the_demo_palm_displacement(demo):
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_horizon_shortens_the_run(demo):
     cfg = DemoStartConfig(horizon_s=1.0, report_times_s=(0.5, 5.0))
     r = run_from_demo_start(SimEnv("ball", small_config()), hold_home, no_obs, demo, cfg)
@@ -105,6 +108,7 @@ def test_trajectory_comparison_functions_with_known_answers():
         palm_deviation_mm(demo, run[:4])
 
 
+@pytest.mark.slow
 def test_demo_start_diagnostic_loads_a_checkpoint_and_runs_from_the_demo(demo, tmp_path):
     from policies import make_policy
     from policies.config import to_dict

@@ -3,6 +3,7 @@ same bytes, for training and for the simulated-episode-to-labels chain."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from policies import train
@@ -13,6 +14,7 @@ from tacit_pipeline.sim.expert import generate_demo
 from .policy_factories import tiny_policy_config, tiny_train_config, write_training_set
 
 
+@pytest.mark.slow
 def test_training_twice_with_one_thread_writes_identical_checkpoint_bytes(tmp_path):
     ts = write_training_set(tmp_path / "train.zarr", tiny_policy_config("tacit"), episode_lengths=(30, 25))
     cfg = tiny_train_config(steps=30, checkpoint_every=30, observe_every=10)
@@ -28,6 +30,7 @@ def test_training_twice_with_one_thread_writes_identical_checkpoint_bytes(tmp_pa
     assert blobs[0] != blobs[2]  # the seed matters, so the equality above is not vacuous
 
 
+@pytest.mark.slow
 def test_a_fixed_seed_simulated_episode_and_its_labels_repeat_bit_for_bit():
     sim = SimConfig()
     sim.camera.width, sim.camera.height = 106, 60

@@ -15,6 +15,8 @@ import zarr
 
 from assets.instance import write_instance_yaml
 
+pytestmark = pytest.mark.slow  # the whole pipeline through the Dagster CLI: raw, labels, training, rollouts, report
+
 ROOT = Path(__file__).resolve().parents[1]
 DAGSTER = Path(sys.executable).parent / "dagster"
 

@@ -84,12 +84,14 @@ def incremental(tmp_path_factory):
     return dict(root=root, rec=rec, before=before, after=after, labels_md=_labels_metadata(aggregate), again=again)
 
 
+@pytest.mark.slow
 def test_a_new_episode_touches_only_its_own_partition(incremental):
     assert incremental["after"] == incremental["before"]  # the five earlier partitions, byte for byte
     assert (incremental["root"] / TASK / "episodes" / "e5" / "labels.zarr").is_dir()
     assert isinstance(incremental["again"], dg.SkipReason)  # the next tick finds nothing new
 
 
+@pytest.mark.slow
 def test_the_task_level_assets_gather_six_reusing_every_partition(incremental):
     md = incremental["labels_md"]
     assert md["episodes"] == 6 and md["reused_partitions"] == 6 and md["labelled_in_this_run"] == 0
@@ -98,6 +100,7 @@ def test_the_task_level_assets_gather_six_reusing_every_partition(incremental):
     assert ts["meta/episode_ends"].shape == (6,)
 
 
+@pytest.mark.slow
 def test_incremental_equals_from_scratch(incremental, tmp_path):
     """Six episodes from scratch in one run (no partition materialised: the labels asset labels
     them itself) give the same label store, coverage and training-set arrays."""
@@ -124,6 +127,7 @@ def test_incremental_equals_from_scratch(incremental, tmp_path):
         np.testing.assert_array_equal(x.tacit_target, y.tacit_target)
 
 
+@pytest.mark.slow
 def test_a_changed_raw_store_is_relabelled_not_reused(incremental, tmp_path):
     """A partition built from other bytes of its raw store is stale: the labels asset labels the
     episode again (and says so) instead of reusing it."""
@@ -145,6 +149,7 @@ def test_a_changed_raw_store_is_relabelled_not_reused(incremental, tmp_path):
     assert e2.events[0][0].start != stale.events[0][0].start  # the new bytes' event, not the partition's
 
 
+@pytest.mark.slow
 def test_a_set_with_two_crop_boxes_is_refused_naming_the_episode(tmp_path):
     """Each episode is labelled with its own workspace box; a set that mixes boxes would mix
     policy inputs, so the labels asset refuses it in one line naming the episode and the field."""

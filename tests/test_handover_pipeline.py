@@ -58,6 +58,7 @@ def test_handover_is_the_fourth_benchmark_task():
     assert (s.demos(TASK), s.eval_trials(TASK), s.task_theta_on(TASK)) == (20, 3, 20.0)
 
 
+@pytest.mark.slow
 def test_handover_labels_are_per_hand(run):
     settings, _, _ = run
     layout = settings.layout()
@@ -78,6 +79,7 @@ def test_handover_labels_are_per_hand(run):
         assert g["point_cloud"].shape == (T, 600 + 1800, 6) and g["dp3_points"].shape == (T, 2400, 3)
 
 
+@pytest.mark.slow
 def test_handover_training_set_is_46d_with_600_plus_1800_points(run):
     settings, _, _ = run
     ts = zarr.open_group(str(settings.layout().training_set(TASK)), mode="r")
@@ -90,6 +92,7 @@ def test_handover_training_set_is_46d_with_600_plus_1800_points(run):
     assert ts["data/tacit_mask"].shape == (N, 2) and ts["data/tacit_target"].shape == (N, 2, 600)
 
 
+@pytest.mark.slow
 def test_handover_tacit_has_two_heads_and_46d_actions(run):
     from policies.train import load_policy
 
@@ -99,6 +102,7 @@ def test_handover_tacit_has_two_heads_and_46d_actions(run):
     assert (c.arms, len(policy.heads), c.state_dim, c.action_dim, c.n_points, c.n_camera) == (2, 2, 46, 46, 2400, 600)
 
 
+@pytest.mark.slow
 def test_handover_a1_sees_2400_camera_points(run):
     from policies.train import load_policy
 
@@ -108,6 +112,7 @@ def test_handover_a1_sees_2400_camera_points(run):
     assert (c.arms, len(policy.heads), c.cloud_key, c.n_points, c.action_dim) == (2, 0, "dp3_point_cloud", 2400, 46)
 
 
+@pytest.mark.slow
 def test_handover_trial_logs_both_arms_its_stages_and_46d_actions(run):
     settings, _, executed = run
     log = pd.read_parquet(settings.layout().rollout(TASK, settings.profile, "primary", "tacit", 1))
@@ -123,6 +128,7 @@ def test_handover_trial_logs_both_arms_its_stages_and_46d_actions(run):
     assert log["success"].dtype == bool
 
 
+@pytest.mark.slow
 def test_benchmark_report_fills_table_iv_for_handover(run):
     settings, _, _ = run
     table = pd.read_csv(f"{settings.reports_dir}/benchmark/table4_sim_success.csv", index_col=0)

@@ -25,6 +25,8 @@ from tacit_pipeline.episodes.format import write_episode
 from .factories import tree_digest
 from .label_factories import make_episode, schedule
 
+pytestmark = pytest.mark.slow  # materialises the raw and label assets over a corpus of broken episodes
+
 T = 120  # three time chunks of 50, 50, 20 frames
 GOOD = "good0"
 

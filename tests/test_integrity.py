@@ -90,6 +90,7 @@ CRASH = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_crash_between_the_two_renames_is_recovered_whole(tmp_path, labelled):
     settings, labels = labelled
     before = tree_digest(labels)
@@ -161,6 +162,7 @@ def test_writes_fsync_files_and_directories_before_the_rename(tmp_path, monkeypa
     assert ("fsync", str(tmp_path)) in events[published:]  # and the parent after the rename
 
 
+@pytest.mark.slow
 def test_label_store_and_training_set_refuse_a_lost_chunk(tmp_path, labelled):
     settings, labels = labelled
     lbs = read_labels_store(labels)
@@ -200,6 +202,7 @@ def test_instance_config_turns_run_monitoring_on(tmp_path):
     assert instance.run_monitoring_settings["max_resume_run_attempts"] == 0
 
 
+@pytest.mark.slow
 def test_any_label_chain_exception_is_named_and_skipped(tmp_path, labelled, monkeypatch):
     import assets.episodes as labels_module  # the label chain of one episode, as the labels asset calls it
 
@@ -225,6 +228,7 @@ def test_any_label_chain_exception_is_named_and_skipped(tmp_path, labelled, monk
     assert [lb.episode_id for lb in read_labels_store(labels)] == ["ep0"]
 
 
+@pytest.mark.slow
 def test_episode_without_supervision_is_a_warning_naming_it(tmp_path):
     write_episode(tmp_path / "rec", make_episode(schedule(120, 3, [(40, 80, 0, 30)]), episode_id="touch"))
     write_episode(tmp_path / "rec", make_episode(np.zeros((120, 3), dtype=np.int64), episode_id="quiet"))

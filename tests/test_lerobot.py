@@ -32,6 +32,8 @@ from tacit_pipeline.sim.expert import generate_demo
 from .factories import tree_digest
 from .label_factories import make_episode, schedule
 
+pytestmark = pytest.mark.slow  # simulated episodes, AV1 video encoding and decoding, and an asset round trip
+
 # RGB goes through lossy AV1 (yuv420p, crf 30): the bound on the mean absolute error per channel value
 # (0..255) of the decoded frames, and on its 99th percentile (edges and chroma subsampling of a 64 x 48 image)
 RGB_MEAN_ABS_TOL = 3.0

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import dagster as dg
+import pytest
 
 from assets.compute import GPU_POOL
 from assets.instance import write_instance_yaml
@@ -60,6 +61,7 @@ def _step_interval(instance: dg.DagsterInstance, run_id: str) -> tuple[float, fl
     return start[0].timestamp, end[0].timestamp
 
 
+@pytest.mark.slow
 def test_two_training_partitions_never_overlap_with_a_gpu_limit_of_one(tmp_path, monkeypatch):
     home, data = tmp_path / "dagster_home", tmp_path / "data"
     write_instance_yaml(home / "dagster.yaml")

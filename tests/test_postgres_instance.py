@@ -52,6 +52,7 @@ def postgres_url():
         shutil.rmtree(base, ignore_errors=True)
 
 
+@pytest.mark.slow
 def test_three_concurrent_materialisations_are_recorded_in_postgres(postgres_url, tmp_path, monkeypatch):
     home = tmp_path / "dagster_home"
     write_instance_yaml(home / "dagster.yaml", postgres_url)

@@ -39,6 +39,7 @@ def demo(request):
     return task, generate_demo(task, placement, seed, small_config())
 
 
+@pytest.mark.slow
 def test_demo_succeeds_physically(demo):
     task, ep = demo
     assert ep.attrs["success"] is True
@@ -54,6 +55,7 @@ def test_demo_succeeds_physically(demo):
     assert np.linalg.norm(end - start) > 0.15
 
 
+@pytest.mark.slow
 def test_grasp_contact_is_sensed_on_the_object_surface(demo):
     """>= 5 active cells on a sensed tip at the grasp; the active-taxel centroid in world
     (fingertip_pose @ sensor_to_fingertip @ taxel) lies within 10 mm of the object surface."""
@@ -74,6 +76,7 @@ def test_grasp_contact_is_sensed_on_the_object_surface(demo):
         assert surface_distance(task, ep.objects[t, 0], world.mean(axis=0), cfg)[0] < 0.010
 
 
+@pytest.mark.slow
 def test_onset_centroids_lie_on_the_object_surface(demo):
     """Paper §III-A on simulator data: the label chain finds the grasp event, and every onset
     centroid m(e) lies within 10 mm of the true object surface at its onset frame."""
@@ -86,6 +89,7 @@ def test_onset_centroids_lie_on_the_object_surface(demo):
         assert surface_distance(task, ep.objects[event.start, 0], m[None], cfg)[0] < 0.010
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("demo", BALL_DEMOS, indirect=True, ids=lambda p: f"{p[0]}-p{p[1]}")
 def test_ball_grasp_is_settled_and_its_contact_patch_local(demo):
     """The ball grasp closes around a resting ball (no scoop): over the first eight frames of
@@ -133,6 +137,7 @@ def test_schedule_is_two_per_region():
         demo_schedule("peg", 0, seed=0)
 
 
+@pytest.mark.slow
 def test_generate_dataset_and_cli_write_readable_episodes(tmp_path):
     paths = generate_dataset("ball", tmp_path / "a", n=1, seed=3, config=small_config(), progress=False)
     ep = read_episode(paths[0])

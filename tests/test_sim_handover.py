@@ -135,6 +135,7 @@ def test_jug_surface_distance():
     assert np.allclose(surface_distance("handover", pose, pts, CFG), [0.0, 0.01, 0.0], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_expert_demo_is_a_valid_two_arm_episode_with_labels_per_hand(tmp_path):
     """One full scripted handover (small camera): success with a confirmed transfer, an arms = 2 episode
     that passes validation, and the label chain's events and supervision on both hands, each hand's

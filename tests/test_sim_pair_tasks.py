@@ -196,6 +196,7 @@ def demo(request):
     return task, generate_demo(task, placement, seed, small_config())
 
 
+@pytest.mark.slow
 def test_demo_makes_two_grasps_and_succeeds(demo):
     """One scripted demonstration: success latched at 30 Hz, both objects carried, and the label
     chain (the task's θ_on) finds an event per grasp whose onset centroid lies on the surface of

@@ -133,6 +133,7 @@ def test_rate_theta_on_and_the_moved_fixture_at_reset():
         env.reset(9, seed=0)
 
 
+@pytest.mark.slow
 def test_demo_inserts_the_peg_into_the_moved_hole():
     """One scripted demonstration at a corner configuration: success at 30 Hz, the recorded hole
     xy is the configuration's, the offline rule agrees, and the peg moved."""
@@ -146,6 +147,7 @@ def test_demo_inserts_the_peg_into_the_moved_hole():
     assert stage_metrics("peg_grid", ep.objects, CFG) == {"peg_moved": True}
 
 
+@pytest.mark.slow
 def test_heldout_pair_demo_replays():
     """A demonstration at a held-out pair (placement -1) replays from its (2, 2) pair and seed."""
     from tacit_pipeline.sim.replay import replay_episode, reset_target

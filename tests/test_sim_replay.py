@@ -38,6 +38,7 @@ def stored_demo(request, tmp_path_factory):
     return read_episode(path, arrays=REPLAY_ARRAYS | {"camera/depth"})
 
 
+@pytest.mark.slow
 def test_replay_reproduces_outcome_joints_palm_and_object(stored_demo):
     ep = stored_demo
     r = replay_episode(ep)
@@ -50,6 +51,7 @@ def test_replay_reproduces_outcome_joints_palm_and_object(stored_demo):
     assert r.object_error_mm.shape == (ep.n_frames,) and r.object_error_mm[0] < 1e-3  # same settled reset
 
 
+@pytest.mark.slow
 def test_replay_is_deterministic_and_camera_free(stored_demo):
     """Two replays are bit-identical, and the camera resolution does not enter the physics
     (so the benchmark may replay with a small camera)."""
@@ -59,6 +61,7 @@ def test_replay_is_deterministic_and_camera_free(stored_demo):
     assert np.array_equal(a.object_error_mm, b.object_error_mm)
 
 
+@pytest.mark.slow
 def test_replay_detects_a_wrong_seed(stored_demo):
     """A replay from another seed starts the object elsewhere (seeded placement jitter,
     +-6 mm per axis): the comparison must see it from frame 0."""
@@ -68,6 +71,7 @@ def test_replay_detects_a_wrong_seed(stored_demo):
     assert r.object_error_mm[0] > 1.0  # 5.6 mm (ball), 5.9 mm (peg) for these demos
 
 
+@pytest.mark.slow
 def test_replay_bad_input_names_episode_and_field(stored_demo):
     ep = stored_demo
     heldout = type(ep)(**{**ep.__dict__, "placement": -1})
@@ -78,6 +82,7 @@ def test_replay_bad_input_names_episode_and_field(stored_demo):
         replay_episode(robot)
 
 
+@pytest.mark.slow
 def test_replay_of_a_varied_start_takes_the_recordings_jitter(tmp_path):
     """A demonstration recorded with start-pose variation replays from its own reset pose even
     when the caller's config (here the small camera, jitter 0) says nothing about it."""

@@ -59,6 +59,7 @@ def test_max_pool_with_duplicate_points_routes_the_tie_gradient_to_one_point():
         PointNetEncoder(6, pool="mean")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["a1_dp3", "tacit"])
 def test_training_with_max_pool_gives_the_baseline_loss_curve(tmp_path, name):
     data = write_training_set(tmp_path / "train.zarr", tiny_policy_config(name), episode_lengths=(30, 25))
@@ -72,6 +73,7 @@ def test_training_with_max_pool_gives_the_baseline_loss_curve(tmp_path, name):
     assert all(torch.equal(w0[k], w1[k]) for k in w0)
 
 
+@pytest.mark.slow
 def test_bf16_autocast_keeps_the_loss_curve_within_tolerance(tmp_path):
     data = write_training_set(tmp_path / "train.zarr", tiny_policy_config("tacit"), episode_lengths=(30, 25))
     base = tiny_train_config(steps=20, checkpoint_every=20, observe_every=1)

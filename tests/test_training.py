@@ -53,6 +53,7 @@ def test_a_few_steps_lower_the_loss_on_a_fixed_batch():
     assert after["attention"].item() < before["attention"].item()
 
 
+@pytest.mark.slow
 def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path, training_set):
     cfg = tiny_train_config(steps=6, checkpoint_every=2, observe_every=1)
     full = train("tacit", training_set, tmp_path / "full", config=cfg, seed=1)
@@ -71,6 +72,7 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path, training_set):
     assert not any(p.name.startswith(".") for p in (tmp_path / "killed").iterdir())  # no temporaries left
 
 
+@pytest.mark.slow
 def test_same_seed_same_weights_other_seed_differs(tmp_path, training_set):
     cfg = tiny_train_config(steps=3, checkpoint_every=10, observe_every=10)
     r1 = train("a2_vt_fusion", training_set, tmp_path / "a", config=cfg, seed=1)
@@ -82,6 +84,7 @@ def test_same_seed_same_weights_other_seed_differs(tmp_path, training_set):
     assert [h["step"] for h in r1.loss_history] == [3]  # the final partial window is recorded
 
 
+@pytest.mark.slow
 def test_checkpoint_contents_and_load_policy(tmp_path, training_set):
     cfg = tiny_train_config(steps=4, checkpoint_every=2, observe_every=2)
     seen = []
@@ -107,6 +110,7 @@ def test_checkpoint_contents_and_load_policy(tmp_path, training_set):
     assert again.resumed_from_step == 4 and again.steps == 4 and again.loss_history == r.loss_history
 
 
+@pytest.mark.slow
 def test_changed_data_is_refused_naming_it_unless_restart(tmp_path, training_set):
     cfg = tiny_train_config(steps=2, checkpoint_every=1, observe_every=1)
     train("a1_dp3", training_set, tmp_path / "run", config=cfg, seed=1)
@@ -117,6 +121,7 @@ def test_changed_data_is_refused_naming_it_unless_restart(tmp_path, training_set
     assert r.resumed_from_step == 0 and r.steps == 2
 
 
+@pytest.mark.slow
 def test_extending_a_finished_run_by_half_matches_an_uninterrupted_longer_run(tmp_path, training_set):
     short = tiny_train_config(steps=12, checkpoint_every=5, observe_every=4)
     longer = dataclasses.replace(short, max_steps=18)
@@ -135,6 +140,7 @@ def test_extending_a_finished_run_by_half_matches_an_uninterrupted_longer_run(tm
         train("tacit", training_set, tmp_path / "ext", config=short, seed=1)
 
 
+@pytest.mark.slow
 def test_changed_lr_is_refused_in_one_line_and_the_checkpoint_kept(tmp_path, training_set):
     cfg = tiny_train_config(steps=2, checkpoint_every=1, observe_every=1)
     r = train("a2_vt_fusion", training_set, tmp_path / "run", config=cfg, seed=1)
@@ -196,6 +202,7 @@ def tensorboard_scalars(run_dir) -> dict[str, list[tuple[int, float]]]:
     return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
 
 
+@pytest.mark.slow
 def test_tensorboard_curves_survive_a_kill_and_leave_the_weights_alone(tmp_path, training_set):
     """Every record is a TensorBoard scalar at its step; a resumed run purges what the killed one logged
     after its last checkpoint (one curve, each step once); the writer changes no weight."""

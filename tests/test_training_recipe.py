@@ -77,6 +77,7 @@ def test_split_holds_out_the_last_whole_episodes(training_set):
         split_episodes(data, 3)
 
 
+@pytest.mark.slow
 def test_validation_records_and_snapshots_load(tmp_path, training_set):
     cfg = dataclasses.replace(tiny_train_config(steps=6, checkpoint_every=3, observe_every=2), val_episodes=1,
                               val_every=2, val_windows=8, snapshot_steps=(2, 6), optimizer="adamw",
@@ -97,6 +98,7 @@ def test_validation_records_and_snapshots_load(tmp_path, training_set):
     assert not all(torch.equal(a, b) for a, b in zip(first.state_dict().values(), last.state_dict().values()))
 
 
+@pytest.mark.slow
 def test_validation_split_changes_the_training_data(tmp_path, training_set):
     base = tiny_train_config(steps=3, checkpoint_every=3, observe_every=3)
     a = train("a2_vt_fusion", training_set, tmp_path / "a", config=base, seed=1)

@@ -64,6 +64,7 @@ def test_training_set_layout(tmp_path, two_episodes):
     np.testing.assert_array_equal(observation_from_frame(frame, calib)["point_cloud"], d["point_cloud"][75])
 
 
+@pytest.mark.slow
 def test_training_set_is_byte_for_byte_deterministic(tmp_path, two_episodes):
     eps, labels = two_episodes
     a = write_training_set(tmp_path / "a.zarr", labels, eps, {"seed": 1})
@@ -77,6 +78,7 @@ def test_training_set_is_byte_for_byte_deterministic(tmp_path, two_episodes):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.zarr", "b.zarr"]
 
 
+@pytest.mark.slow
 def test_labels_store_round_trip_and_determinism(tmp_path, two_episodes):
     _, labels = two_episodes
     p = write_labels_store(tmp_path / "labels.zarr", labels)
@@ -124,6 +126,7 @@ def test_training_set_rejects_mismatched_inputs(tmp_path, two_episodes):
     assert not (tmp_path / "x.zarr").exists()
 
 
+@pytest.mark.slow
 def test_benchmark_runs_on_written_episodes(tmp_path, capsys):
     from benchmarks.bench_labels import run
 

@@ -164,6 +164,7 @@ def test_bad_inputs_are_refused_in_one_line(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_without_rerun_the_library_imports_and_the_viewer_names_the_extra(monkeypatch, tmp_path):
     code = ("import sys; sys.modules['rerun'] = None; import tacit_pipeline.viz.rerun_episode as rv; "
             "print('imported')")
@@ -210,6 +211,7 @@ def policy_weights(checkpoint: str, lb, frame: int) -> np.ndarray:
     return load_policy(checkpoint).attention_weights(obs).numpy()[0, 0]
 
 
+@pytest.mark.slow
 def test_cli_with_a_trained_tacit_checkpoint_logs_its_attention(trained, tmp_path, capsys):
     """tacit-view with a checkpoint: labels rebuilt with the checkpoint's observation config, and the
     logged weights are the policy's own over each logged frame's camera cloud."""
@@ -229,6 +231,7 @@ def test_cli_with_a_trained_tacit_checkpoint_logs_its_attention(trained, tmp_pat
     assert "checkpoint" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_episode_view_asset_writes_the_first_labelled_episode_with_tacits_attention(trained):
     import dagster as dg
 
