@@ -44,15 +44,16 @@ $(DAGSTER_HOME)/dagster.yaml: assets/instance.py | $(STAMP)
 run: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all
 
-# the full study: both tasks, five policies, three training seeds (see README for its time)
+# the full study: both tasks, five policies, three training seeds (docs/results.md estimates its time)
 reproduce: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan reproduce
 
-# learning curves of A1, A2, TACIT and the oracle on ball (issue 8; see README for its time)
+# learning curves of A1, A2, TACIT and the oracle on ball (docs/results.md: the curves and their time)
 curves: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan curves
 
-# the simulation benchmark: fruit, peg_grid, cube and handover, A1, A2 and TACIT at seed 1, Tables IV and V (see README for its time)
+# the simulation benchmark: fruit, peg_grid, cube and handover, A1, A2 and TACIT at seed 1, Tables IV and V
+# (docs/simulation.md estimates its time)
 sim: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan sim
 

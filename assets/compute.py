@@ -5,7 +5,7 @@
   gpu N`` (N: the GPUs of the machine); with no limit set (the default instance, ``make run``)
   pooled steps run side by side as before.
 - ``GPU_K8S_CONFIG``: the ``dagster-k8s/config`` op tag of those steps. Under the
-  ``k8s_job_executor`` (``TACIT_EXECUTOR=k8s``, README "Scaling out") each step, so each
+  ``k8s_job_executor`` (``TACIT_EXECUTOR=k8s``, docs/scaling.md) each step, so each
   policy x seed partition of ``<task>/policy``, runs as its own Kubernetes Job whose container
   requests and is limited to one ``nvidia.com/gpu``. The executor, image, volumes and the shared
   data volume come from the deployment (deploy/k8s/), not from here.

@@ -22,7 +22,7 @@ EXECUTORS = ("in_process", "k8s")
 def executor_for(name: str) -> dg.ExecutorDefinition:
     """``in_process`` (default): steps run one after another in the run's process: on a 2-core machine a
     subprocess per step only adds start-up time (torch, open3d, mujoco imports); rollouts parallelise
-    inside. ``k8s`` (extra ``k8s``, README "Scaling out"): dagster-k8s's ``k8s_job_executor``, each step
+    inside. ``k8s`` (extra ``k8s``, docs/scaling.md): dagster-k8s's ``k8s_job_executor``, each step
     its own Kubernetes Job with the step's ``dagster-k8s/config`` tag (one GPU for training and rollouts)."""
     if name == "in_process":
         return dg.in_process_executor

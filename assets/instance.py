@@ -13,7 +13,7 @@ server is named, with ``--postgres URL`` or the environment variable ``TACIT_POS
 then runs, event logs, schedules and concurrency-pool slots all live in that database, so
 processes side by side (``make run``'s stages) share one real database instead of SQLite
 files. Pool limits (``assets.compute.GPU_POOL``) are stored in the instance, not in this file:
-``dagster instance concurrency set gpu N`` (README "Scaling out"); no limit is set here, so a
+``dagster instance concurrency set gpu N`` (docs/scaling.md); no limit is set here, so a
 default instance runs pooled steps side by side as before.
 """
 from __future__ import annotations

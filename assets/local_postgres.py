@@ -1,6 +1,6 @@
 """A throwaway PostgreSQL server on loopback, for one machine: ``initdb`` + ``pg_ctl`` in a directory.
 
-The second deployment shape of README "Scaling out" and the PostgreSQL test start one with
+The second deployment shape of docs/scaling.md and the PostgreSQL test start one with
 ``python -m assets.local_postgres start DIR --port P`` (it prints the URL for
 ``python -m assets.instance PATH --postgres URL``) and stop it with ``... stop DIR``. It listens on
 127.0.0.1 only and trusts every local connection: a scratch database, not a production one.

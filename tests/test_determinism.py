@@ -1,4 +1,4 @@
-"""What is bit-reproducible on one machine (README "Determinism"): same seed, same thread count,
+"""What is bit-reproducible on one machine (docs/reproducibility.md "Determinism"): same seed, same thread count,
 same bytes, for training and for the simulated-episode-to-labels chain."""
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """PostgreSQL run and event storage (issue 11): three `dagster asset materialize` processes at once
 against an instance whose storage is a PostgreSQL server this test starts on 127.0.0.1, the way
-README "Scaling out" starts one (``assets.local_postgres``), then every run read back from it."""
+docs/scaling.md starts one (``assets.local_postgres``), then every run read back from it."""
 from __future__ import annotations
 
 import os
