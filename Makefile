@@ -76,7 +76,8 @@ test: lint postgres-server
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # the same, without the tests marked slow (end-to-end runs, closed loops, training loops, simulated
-# demonstrations, Dagster subprocesses and materialisations): under a minute on this machine. make test runs them all
+# demonstrations, Dagster subprocesses and materialisations): about 85 s of CPU, under a minute on two free
+# cores (docs/reproducibility.md). make test runs them all
 test-fast: lint
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
 
