@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 export DAGSTER_HOME ?= $(CURDIR)/.dagster_home
 export MPLBACKEND := Agg
 
-.PHONY: env lock run lint test bench validate dev reproduce curves sim clean postgres-server
+.PHONY: env lock run lint test test-fast bench validate dev reproduce curves sim clean postgres-server
 
 env: $(STAMP)
 
@@ -44,15 +44,16 @@ $(DAGSTER_HOME)/dagster.yaml: assets/instance.py | $(STAMP)
 run: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all
 
-# the full study: both tasks, five policies, three training seeds (see README for its time)
+# the full study: both tasks, five policies, three training seeds (docs/results.md estimates its time)
 reproduce: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan reproduce
 
-# learning curves of A1, A2, TACIT and the oracle on ball (issue 8; see README for its time)
+# learning curves of A1, A2, TACIT and the oracle on ball (docs/results.md: the curves and their time)
 curves: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan curves
 
-# the simulation benchmark: fruit, peg_grid, cube and handover, A1, A2 and TACIT at seed 1, Tables IV and V (see README for its time)
+# the simulation benchmark: fruit, peg_grid, cube and handover, A1, A2 and TACIT at seed 1, Tables IV and V
+# (docs/simulation.md estimates its time)
 sim: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan sim
 
@@ -73,6 +74,12 @@ postgres-server:
 TEST_WORKERS ?= 2
 test: lint postgres-server
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+
+# the same, without the tests marked slow (end-to-end runs, closed loops, training loops, simulated
+# demonstrations, Dagster subprocesses and materialisations): about 85 s of CPU, under a minute on two free
+# cores (docs/reproducibility.md). make test runs them all
+test-fast: lint
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
 
 bench: env
 	$(BIN)/python -m benchmarks.run
