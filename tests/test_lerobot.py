@@ -1,6 +1,6 @@
-"""LeRobot v3 export and import of raw episodes (issue 10, items 1 and 2): two simulated episodes go
-raw -> LeRobot v3 -> raw; the files follow the v3 layout read back with pyarrow and av; bad datasets
-fail with one line naming the dataset, the episode and the field."""
+"""LeRobot v3 export and import of raw episodes: two simulated episodes go raw -> LeRobot v3 -> raw;
+the files follow the v3 layout read back with pyarrow and av; bad datasets fail with one line naming
+the dataset, the episode and the field."""
 from __future__ import annotations
 
 import dataclasses
@@ -101,10 +101,13 @@ def test_round_trip_is_lossless_but_rgb_and_labels_are_equal(raw, imported, caps
 
 
 def _check_column(col: pa.ChunkedArray, ft: dict, rows: int) -> None:
-    """The column's Arrow type and every row's shape are those info.json declares."""
-    typ, shape = col.type, list(ft["shape"])
-    dims = []
+    """The column's Arrow type and every row's shape are those info.json declares (an N-D column read
+    as its storage lists, also where ``datasets``' ArrayND types are registered)."""
     arr = col.combine_chunks()
+    if isinstance(arr.type, pa.BaseExtensionType):
+        arr = arr.storage
+    typ, shape = arr.type, list(ft["shape"])
+    dims = []
     while pa.types.is_list(typ) or pa.types.is_fixed_size_list(typ):
         if pa.types.is_fixed_size_list(typ):
             dims.append(typ.list_size)
@@ -159,11 +162,13 @@ def _check_layout(out, raw_paths) -> None:
         assert sum(lo - 1e-4 <= t < hi - 1e-4 for t in times) == T
     stats = json.loads((out / "meta/stats.json").read_text())
     assert set(stats) == set(feats)
+    # LeRobot's statistics: per channel of the video (over its sampled frames), per last axis of an array
+    sampled = sum(len(lerobot.image_sample_indices(n, LeRobotExportConfig())) for n in episodes.length)
     for key, st in stats.items():
         assert {"min", "max", "mean", "std", "count", "q01", "q50", "q99"} <= set(st)
-        want = [3, 1, 1] if key == vkey else [1] if key == FEATURES["depth"] else feats[key]["shape"]
+        want = [3, 1, 1] if key == vkey else feats[key]["shape"][-1:]
         assert list(np.shape(st["mean"])) == want, key
-        assert st["count"] == [info["total_frames"]]
+        assert st["count"] == [sampled if key == vkey else info["total_frames"]], key
     sidecar = json.loads((out / SIDECAR).read_text())
     assert [e["episode_index"] for e in sidecar["episodes"]] == list(range(len(raw_paths)))
     assert np.array_equal(sidecar["episodes"][0]["intrinsics"], read_episode(raw_paths[0], arrays=set()).intrinsics)

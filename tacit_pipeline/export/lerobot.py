@@ -1,4 +1,4 @@
-"""A LeRobot v3 copy of raw episodes (issue 10, item 1).
+"""A LeRobot v3 copy of raw episodes.
 
 LeRobot v3 (codebase_version ``"v3.0"``) is the layout robot-learning users share on the Hub:
 
@@ -8,9 +8,15 @@ LeRobot v3 (codebase_version ``"v3.0"``) is the layout robot-learning users shar
   ``episode_index``, ``index`` (global frame) and ``task_index`` beside the features;
 - ``videos/<key>/chunk-XXX/file-YYY.mp4``: the camera, many episodes per file, one after another;
 - ``meta/episodes/chunk-000/file-000.parquet``: one row per episode with its frame range
-  ``dataset_from_index``/``dataset_to_index`` (exclusive), its data file and, per video, its file
-  and ``from_timestamp``/``to_timestamp``;
-- ``meta/tasks.parquet`` (task string -> ``task_index``) and ``meta/stats.json``.
+  ``dataset_from_index``/``dataset_to_index`` (exclusive), its data file, per video its file
+  and ``from_timestamp``/``to_timestamp``, and its statistics ``stats/<feature>/<stat>``;
+- ``meta/tasks.parquet`` (task string -> ``task_index``) and ``meta/stats.json``, the aggregate of
+  the episodes' statistics.
+
+The files are those LeRobot's own writer produces, so that its tools (``lerobot-edit-dataset``)
+can edit them: N-D features carry Hugging Face ``datasets``' ArrayND extension type (Arrow field
+metadata, ``array_extension``; ``datasets`` itself is not needed), and the statistics are
+LeRobot's (``episode_stats``, ``aggregate_stats``: the same statistics, names and shapes).
 
 What we store (``FEATURES``; docs/data-format.md "LeRobot v3"): state and action, RGB as video
 (lossy, ``LeRobotExportConfig``'s codec), and everything the label chain reads losslessly as array
@@ -84,6 +90,11 @@ CALIBRATION_FIELDS = ("intrinsics", "extrinsic", "depth_scale", "taxel_positions
 TACIT_COLUMNS = ("tacit/episode_id", "tacit/placement", "tacit/source", "tacit/object_names", "tacit/attrs")
 ARROW_TYPES = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64(), "uint16": pa.uint16(),
                "uint8": pa.uint8(), "bool": pa.bool_()}
+# Hugging Face datasets' extension types of N-D features (Array2D ... Array5D), as Arrow field metadata
+ARRAY_EXTENSION = "datasets.features.features.Array{ndim}DExtensionType"
+MAX_ARRAY_DIMS = 5
+EXTENSION_NAME_KEY = b"ARROW:extension:name"
+EXTENSION_METADATA_KEY = b"ARROW:extension:metadata"
 
 
 class LeRobotFormatError(ValueError):
@@ -110,10 +121,16 @@ class LeRobotExportConfig:
     pix_fmt: str = "yuv420p"
     crf: int = 30
     gop: int = 2  # frames between keyframes
-    stats_sample_rows: int = 10_000  # rows per episode and feature kept for the stats' quantiles
-    image_stats_frames: int = 50  # frames per episode the RGB and depth statistics sample (LeRobot samples images)
-    image_stats_size: int = 150  # ... at a pixel stride that brings the longer side to at most this (LeRobot's 150)
+    # per-episode statistics, as LeRobot's compute_stats computes them (its defaults)
     quantiles: tuple[float, ...] = (0.01, 0.10, 0.50, 0.90, 0.99)
+    quantile_bins: int = 5000  # histogram bins per column that the quantiles are read from
+    histogram_pad: float = 1e-10  # each histogram spans [min - pad, max + pad]
+    image_samples_min: int = 100  # frames per episode the video statistics sample: all up to this many, ...
+    image_samples_power: float = 0.75  # ... else length ** power of them, evenly spaced, ...
+    image_samples_max: int = 10_000  # ... and at most this many
+    image_downsample_from: int = 300  # a sampled frame whose longer side reaches this many pixels is strided ...
+    image_downsample_to: int = 150  # ... by int(longer side / this)
+    stats_block_values: int = 1 << 22  # values read at once while the statistics accumulate (bounds memory)
     robot_type: str = "tacit_fr3_leap"  # info.json robot_type
     episode_task: dict[str, str] = field(default_factory=dict)  # raw task -> LeRobot task string (default: as is)
 
@@ -127,7 +144,8 @@ def sensor_names(sensed: list[list[str]]) -> list[str]:
 
 
 def episode_features(ep: Episode, config: LeRobotExportConfig = LeRobotExportConfig()) -> dict[str, dict]:
-    """The ``features`` of ``meta/info.json`` for episodes shaped like ``ep`` (standard columns first)."""
+    """The ``features`` of ``meta/info.json`` for episodes shaped like ``ep``, LeRobot's standard
+    columns last (as its writer orders them, data columns in this order)."""
     T, H, W = ep.depth.shape
     S, F = ep.tactile_depth.shape[1], ep.fingertip_poses.shape[1]
     feats = {
@@ -151,7 +169,7 @@ def episode_features(ep: Episode, config: LeRobotExportConfig = LeRobotExportCon
     if ep.objects is not None:
         feats[FEATURES["objects"]] = {"dtype": "float64", "shape": list(ep.objects.shape[1:]),
                                       "names": ["object", "position_quaternion_wxyz"]}
-    return {**STANDARD_FEATURES, **feats}
+    return {**feats, **STANDARD_FEATURES}
 
 
 def feature_role(key: str) -> str:
@@ -161,9 +179,35 @@ def feature_role(key: str) -> str:
 # ---------------------------------------------------------------- arrow columns
 
 
+def storage_type(ft: dict) -> pa.DataType:
+    """The Arrow type of one feature's column as Hugging Face ``datasets`` stores it: a scalar for
+    shape (1,), a fixed-size list for 1-D shapes, and for N-D shapes lists of lists (variable-size,
+    the storage of ``datasets``' ArrayND extension types)."""
+    shape, typ = list(ft["shape"]), ARROW_TYPES[ft["dtype"]]
+    if shape == [1]:
+        return typ
+    if len(shape) == 1:
+        return pa.list_(typ, int(shape[0]))
+    for _ in shape:
+        typ = pa.list_(typ)
+    return typ
+
+
+def array_extension(ft: dict) -> dict[bytes, bytes] | None:
+    """The Arrow field metadata that makes an N-D column the ``datasets`` extension type
+    ``Array<N>DExtensionType`` (N = 2..5) its writer produces: the extension name, and as extension
+    metadata ``datasets``' serialisation, the JSON ``[shape, dtype]``; None for scalar and 1-D features.
+    pyarrow writes these keys into the parquet file's Arrow schema, so a reader that has the type
+    registered (``import datasets``) reads the column as that type, one without it as the plain lists."""
+    shape = [int(n) for n in ft["shape"]]
+    if len(shape) < 2:
+        return None
+    return {EXTENSION_NAME_KEY: ARRAY_EXTENSION.format(ndim=len(shape)).encode(),
+            EXTENSION_METADATA_KEY: json.dumps([shape, ft["dtype"]]).encode()}
+
+
 def arrow_column(values: np.ndarray, shape: list[int], dtype: str) -> pa.Array:
-    """(T, *shape) values as the Arrow column LeRobot's writer produces (Hugging Face ``datasets``
-    storage): a scalar for shape (1,), a fixed-size list for 1-D shapes, nested lists for more."""
+    """(T, *shape) values as the storage array of their column (``storage_type``)."""
     values = np.ascontiguousarray(np.asarray(values))
     arr = pa.array(values.reshape(-1), type=ARROW_TYPES[dtype])
     if list(shape) == [1]:
@@ -177,48 +221,51 @@ def arrow_column(values: np.ndarray, shape: list[int], dtype: str) -> pa.Array:
 
 
 def hf_feature(ft: dict) -> dict:
-    """The Hugging Face ``datasets`` feature of one LeRobot feature (schema metadata, so that
-    ``datasets`` reads the columns with the types LeRobot's own files carry)."""
-    shape, dtype = list(ft["shape"]), ft["dtype"]
+    """The Hugging Face ``datasets`` (4.x, which LeRobot 0.4 requires) feature of one LeRobot feature,
+    as ``datasets`` writes it into the schema's ``huggingface`` metadata: ``Value``, ``List`` with a
+    length for 1-D shapes, ``Array<N>D`` for N-D shapes."""
+    shape, dtype = [int(n) for n in ft["shape"]], ft["dtype"]
     if shape == [1]:
         return {"dtype": dtype, "_type": "Value"}
     if len(shape) == 1:
-        return {"feature": {"dtype": dtype, "_type": "Value"}, "length": shape[0], "_type": "Sequence"}
+        return {"feature": {"dtype": dtype, "_type": "Value"}, "length": shape[0], "_type": "List"}
     return {"shape": shape, "dtype": dtype, "_type": f"Array{len(shape)}D"}
 
 
 def data_schema(features: dict[str, dict]) -> pa.Schema:
+    """The schema of the data files: one field per non-video feature (``storage_type``, N-D fields
+    with their ``array_extension`` metadata) and ``datasets``' ``huggingface`` schema metadata."""
     cols = {k: ft for k, ft in features.items() if ft["dtype"] != "video"}
-    fields = []
-    for key, ft in cols.items():
-        shape, typ = list(ft["shape"]), ARROW_TYPES[ft["dtype"]]
-        if len(shape) == 1 and shape != [1]:
-            typ = pa.list_(typ, shape[0])
-        elif len(shape) > 1:
-            for _ in shape:
-                typ = pa.list_(typ)
-        fields.append(pa.field(key, typ))
+    fields = [pa.field(key, storage_type(ft), metadata=array_extension(ft)) for key, ft in cols.items()]
     hf = {"info": {"features": {k: hf_feature(ft) for k, ft in cols.items()}}}
     return pa.schema(fields, metadata={"huggingface": json.dumps(hf)})
 
 
-def episode_table(ep: Episode, episode_index: int, index_from: int, task_index: int,
-                  features: dict[str, dict]) -> pa.Table:
-    """The data rows of one episode, columns in ``features`` order (videos excluded)."""
-    T = ep.n_frames
-    frame_index = np.arange(T, dtype=np.int64)
-    standard = {
-        "timestamp": (frame_index / float(ep.fps)).astype(np.float32),
+def standard_columns(ep: Episode, episode_index: int, index_from: int, task_index: int) -> dict[str, np.ndarray]:
+    """LeRobot's standard columns of one episode as its recorder holds them (``timestamp`` as the
+    float64 ``frame_index / fps``; the data file stores it as float32)."""
+    frame_index = np.arange(ep.n_frames, dtype=np.int64)
+    return {
+        "timestamp": frame_index / float(ep.fps),
         "frame_index": frame_index,
-        "episode_index": np.full(T, episode_index, np.int64),
+        "episode_index": np.full(ep.n_frames, episode_index, np.int64),
         "index": index_from + frame_index,
-        "task_index": np.full(T, task_index, np.int64),
+        "task_index": np.full(ep.n_frames, task_index, np.int64),
     }
+
+
+def feature_values(ep: Episode, standard: dict[str, np.ndarray], key: str) -> np.ndarray:
+    """The (T, ...) values of feature ``key`` of one episode."""
+    return standard[key] if key in standard else getattr(ep, feature_role(key))
+
+
+def episode_table(ep: Episode, standard: dict[str, np.ndarray], features: dict[str, dict]) -> pa.Table:
+    """The data rows of one episode, columns in ``features`` order (videos excluded)."""
     schema = data_schema(features)
     cols = []
     for f in schema:
         ft = features[f.name]
-        values = standard[f.name] if f.name in standard else getattr(ep, feature_role(f.name))
+        values = np.asarray(feature_values(ep, standard, f.name)).astype(ft["dtype"], copy=False)
         cols.append(arrow_column(values, ft["shape"], ft["dtype"]))
     return pa.Table.from_arrays(cols, schema=schema)
 
@@ -226,68 +273,133 @@ def episode_table(ep: Episode, episode_index: int, index_from: int, task_index: 
 # ---------------------------------------------------------------- statistics
 
 
-class RunningStats:
-    """LeRobot's ``meta/stats.json`` entry of one feature: min, max, mean, std over every frame,
-    quantiles over a deterministic sample of rows, count = frames. ``rows`` turns an episode's
-    (T, ...) values into (N, D) rows; ``shape`` is the shape of the stored statistics."""
-
-    def __init__(self, rows, shape: list[int], config: LeRobotExportConfig, scale: float = 1.0):
-        self.rows, self.shape, self.config, self.scale = rows, shape, config, scale
-        self.frames, self.n = 0, 0
-        self.sum = self.sumsq = self.min = self.max = None
-        self.sample: list[np.ndarray] = []
-
-    def update(self, values: np.ndarray) -> None:
-        r = np.asarray(self.rows(np.asarray(values)), dtype=np.float64) / self.scale
-        self.frames += int(values.shape[0])
-        self.n += r.shape[0]
-        s, sq, lo, hi = r.sum(0), (r * r).sum(0), r.min(0), r.max(0)
-        if self.sum is None:
-            self.sum, self.sumsq, self.min, self.max = s, sq, lo, hi
-        else:
-            self.sum, self.sumsq = self.sum + s, self.sumsq + sq
-            self.min, self.max = np.minimum(self.min, lo), np.maximum(self.max, hi)
-        keep = np.unique(np.linspace(0, r.shape[0] - 1, min(r.shape[0], self.config.stats_sample_rows)).astype(int))
-        self.sample.append(r[keep])
-
-    def result(self) -> dict[str, list]:
-        mean = self.sum / self.n
-        std = np.sqrt(np.maximum(self.sumsq / self.n - mean * mean, 0.0))
-        out = {"min": self.min, "max": self.max, "mean": mean, "std": std}
-        q = np.quantile(np.concatenate(self.sample), self.config.quantiles, axis=0)
-        out.update({f"q{round(p * 100):02d}": q[i] for i, p in enumerate(self.config.quantiles)})
-        res = {k: np.asarray(v).reshape(self.shape).tolist() for k, v in out.items()}
-        res["count"] = [self.frames]
-        return res
+def quantile_name(q: float) -> str:
+    """LeRobot's name of quantile ``q``: ``q01`` for 0.01 (``int(q * 100)``, zero-padded)."""
+    return f"q{int(q * 100):02d}"
 
 
-def image_rows(config: LeRobotExportConfig, channels: int):
-    """(N, channels) pixel rows of a sample of an episode's (T, H, W[, C]) images: at most
-    ``image_stats_frames`` evenly spaced frames, every k-th row and column (longer side <= ``image_stats_size``)."""
-    def rows(v: np.ndarray) -> np.ndarray:
-        T, H, W = v.shape[:3]
-        frames = np.unique(np.linspace(0, T - 1, min(T, config.image_stats_frames)).astype(int))
-        step = max(1, -(-max(H, W) // config.image_stats_size))
-        return v[frames, ::step, ::step].reshape(-1, channels)
-
-    return rows
+def image_sample_indices(frames: int, config: LeRobotExportConfig) -> np.ndarray:
+    """The frames of an episode whose images the statistics read (LeRobot's ``sample_indices``):
+    every frame up to ``image_samples_min`` frames, else ``frames ** image_samples_power`` of them
+    (between ``image_samples_min`` and ``image_samples_max``), evenly spaced, first and last included."""
+    low = min(config.image_samples_min, frames)
+    n = max(low, min(int(frames**config.image_samples_power), config.image_samples_max))
+    return np.round(np.linspace(0, frames - 1, n)).astype(int)
 
 
-def feature_stats(features: dict[str, dict], config: LeRobotExportConfig) -> dict[str, RunningStats]:
-    """One accumulator per feature, reduced as LeRobot reduces it: per element over every frame for
-    arrays; per channel over sampled frames and pixels for the video (scaled to [0, 1]); the depth
-    image over sampled pixels too, as one channel (shape (1,)): LeRobot's per-element reduction of an
-    array feature would store 10 statistics of every pixel."""
-    out = {}
-    for key, ft in features.items():
-        shape = list(ft["shape"])
-        if ft["dtype"] == "video":
-            out[key] = RunningStats(image_rows(config, shape[-1]), [shape[-1], 1, 1], config, 255.0)
-        elif key == FEATURES["depth"]:
-            out[key] = RunningStats(image_rows(config, 1), [1], config)
-        else:
-            out[key] = RunningStats(lambda v: v.reshape(v.shape[0], -1), shape, config)
+def image_stride(height: int, width: int, config: LeRobotExportConfig) -> int:
+    """The pixel stride of a sampled image (LeRobot's ``auto_downsample_height_width``): 1 below
+    ``image_downsample_from`` pixels on the longer side, else int(longer side / ``image_downsample_to``)."""
+    if max(width, height) < config.image_downsample_from:
+        return 1
+    return int((width if width > height else height) / config.image_downsample_to)
+
+
+def stat_rows(values: np.ndarray, ft: dict, config: LeRobotExportConfig) -> tuple[np.ndarray, int]:
+    """(rows (N, D), count) of one episode's feature as LeRobot's ``compute_episode_stats`` reduces
+    it: a video's sampled frames (``image_sample_indices``, strided by ``image_stride``) give one row
+    per pixel and a column per channel, count the sampled frames; an array feature of shape
+    (..., D) gives every element but its last axis as a row (D columns; scalars one), count the frames."""
+    values = np.asarray(values)
+    if ft["dtype"] in ("video", "image"):
+        idx = image_sample_indices(len(values), config)
+        k = image_stride(values.shape[1], values.shape[2], config)
+        frames = values[idx][:, ::k, ::k]
+        return frames.reshape(-1, frames.shape[-1]), len(idx)
+    return values.reshape(-1, 1 if values.ndim == 1 else values.shape[-1]), int(values.shape[0])
+
+
+def histogram_quantile(hist: np.ndarray, edges: np.ndarray, target: float) -> float:
+    """The value below which ``target`` of the histogram's counts lie, linear within its bin
+    (LeRobot's ``RunningQuantileStats._compute_single_quantile``)."""
+    cumsum = np.cumsum(hist)
+    idx = int(np.searchsorted(cumsum, target))
+    if idx == 0:
+        return float(edges[0])
+    if idx >= len(cumsum):
+        return float(edges[-1])
+    before = cumsum[idx - 1]
+    in_bin = cumsum[idx] - before
+    if in_bin == 0:
+        return float(edges[idx])
+    return float(edges[idx] + (target - before) / in_bin * (edges[idx + 1] - edges[idx]))
+
+
+def column_stats(rows: np.ndarray, count: int, config: LeRobotExportConfig) -> dict[str, np.ndarray]:
+    """One feature's statistics over ``rows`` (N, D), per column, as LeRobot's ``get_feature_stats``
+    on one batch: ``min`` and ``max`` (in the rows' dtype), ``mean`` and ``std`` (population),
+    ``count`` (``[count]``), and each quantile read from a histogram of ``quantile_bins`` equal bins
+    over [min - ``histogram_pad``, max + ``histogram_pad``] (``histogram_quantile``). Mean and std
+    accumulate in float64 (LeRobot squares the rows in their own dtype, which overflows for uint8
+    and uint16); the blocks of ``stats_block_values`` values bound the memory."""
+    n, d = rows.shape
+    step = max(1, config.stats_block_values // max(d, 1))
+    blocks = [slice(a, min(a + step, n)) for a in range(0, n, step)]
+    lo, hi = rows.min(axis=0), rows.max(axis=0)
+    mean = sum(rows[b].sum(axis=0, dtype=np.float64) for b in blocks) / n
+    m2 = sum(np.square(rows[b].astype(np.float64) - mean).sum(axis=0) for b in blocks)
+    bins = config.quantile_bins
+    edges = [np.linspace(lo[i] - config.histogram_pad, hi[i] + config.histogram_pad, bins + 1) for i in range(d)]
+    hist = np.zeros((d, bins))
+    for b in blocks:
+        block = rows[b]
+        for i in range(d):
+            # bin j holds edges[j] <= x < edges[j + 1], the last bin its right edge too (np.histogram's bins)
+            j = np.searchsorted(edges[i], block[:, i], side="right") - 1
+            j = np.where(j == bins, bins - 1, j)
+            hist[i] += np.bincount(j[(j >= 0) & (j < bins)], minlength=bins)
+    out = {"min": lo, "max": hi, "mean": mean, "std": np.sqrt(m2 / n), "count": np.array([count], np.int64)}
+    for q in config.quantiles:
+        out[quantile_name(q)] = np.array([histogram_quantile(hist[i], edges[i], q * n) for i in range(d)])
     return out
+
+
+def feature_episode_stats(values: np.ndarray, ft: dict, config: LeRobotExportConfig) -> dict[str, np.ndarray]:
+    """One feature's entry of an episode's statistics, shaped as LeRobot stores it: (D,) for an
+    array feature of shape (..., D) ((1,) for scalars), (C, 1, 1) in [0, 1] for a video of C channels."""
+    st = column_stats(*stat_rows(values, ft, config), config)
+    if ft["dtype"] in ("video", "image"):
+        st = {k: v if k == "count" else (v / 255.0).reshape(-1, 1, 1) for k, v in st.items()}
+    return st
+
+
+def episode_stats(ep: Episode, standard: dict[str, np.ndarray], features: dict[str, dict],
+                  config: LeRobotExportConfig) -> dict[str, dict[str, np.ndarray]]:
+    """The statistics of one episode, every feature (LeRobot's ``compute_episode_stats``; a video's
+    from the raw frames, as LeRobot's from the frames it encodes)."""
+    return {key: feature_episode_stats(feature_values(ep, standard, key), ft, config)
+            for key, ft in features.items()}
+
+
+def aggregate_stats(episodes: list[dict[str, dict[str, np.ndarray]]]) -> dict[str, dict[str, np.ndarray]]:
+    """``meta/stats.json`` of per-episode statistics, LeRobot's ``aggregate_stats``: min of the mins,
+    max of the maxes, the count-weighted mean, the std of the union (each episode's variance plus
+    its squared distance to the mean, count-weighted), counts summed, each quantile the
+    count-weighted mean of the episodes' quantiles."""
+    out = {}
+    for key in dict.fromkeys(k for ep in episodes for k in ep):
+        sts = [ep[key] for ep in episodes if key in ep]
+        means = np.stack([s["mean"] for s in sts])
+        variances = np.stack([np.square(s["std"]) for s in sts])
+        counts = np.stack([s["count"] for s in sts])
+        total = counts.sum(axis=0)
+        while counts.ndim < means.ndim:
+            counts = counts[..., None]
+        mean = (means * counts).sum(axis=0) / total
+        variance = ((variances + np.square(means - mean)) * counts).sum(axis=0) / total
+        agg = {"min": np.stack([s["min"] for s in sts]).min(axis=0),
+               "max": np.stack([s["max"] for s in sts]).max(axis=0),
+               "mean": mean, "std": np.sqrt(variance), "count": total}
+        for q in (k for k in sts[0] if k[:1] == "q" and k[1:].isdigit()):
+            if all(q in s for s in sts):
+                agg[q] = (np.stack([s[q] for s in sts]) * counts).sum(axis=0) / total
+        out[key] = agg
+    return out
+
+
+def stats_columns(stats: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """An episode's statistics as the ``stats/<feature>/<stat>`` columns of ``meta/episodes``."""
+    return {f"stats/{key}/{name}": value for key, st in stats.items() for name, value in st.items()}
 
 
 # ---------------------------------------------------------------- video
@@ -399,11 +511,15 @@ def export_lerobot(episodes: list[str | os.PathLike], out: str | os.PathLike,
     if H % 2 or W % 2:
         raise LeRobotFormatError(fault(out, 0, f"field '{FEATURES[RGB]}'", f"an even image size for {config.pix_fmt}",
                                        f"{W}x{H}"))
+    for key, ft in features.items():
+        if len(ft["shape"]) > MAX_ARRAY_DIMS:
+            raise LeRobotFormatError(fault(out, 0, f"field '{key}'", f"at most {MAX_ARRAY_DIMS} dimensions per frame "
+                                           "(datasets' Array5D)", tuple(ft["shape"])))
     rgb_key = FEATURES[RGB]
 
     def _write(tmp: Path) -> None:
         tasks: dict[str, int] = {}
-        stats = feature_stats(features, config)
+        stats: list[dict[str, dict[str, np.ndarray]]] = []
         rows: list[dict] = []
         calibrations: list[dict] = []
         schema = data_schema(features)
@@ -416,11 +532,14 @@ def export_lerobot(episodes: list[str | os.PathLike], out: str | os.PathLike,
                 bad = _shape_faults(ep, features)
                 if float(ep.fps) != fps:
                     bad.append(f"fps: expected {fps:g} as the first episode's, got {ep.fps:g}")
+                if ep.n_frames < 2:
+                    bad.append(f"frames: expected at least 2 (LeRobot's statistics need two), got {ep.n_frames}")
                 if bad:
                     raise LeRobotFormatError(f"LeRobot dataset {out}: episode {i} ({ep.episode_id}): {bad[0]}")
                 task = config.episode_task.get(ep.task, ep.task)
                 task_index = tasks.setdefault(task, len(tasks))
-                table = episode_table(ep, i, total, task_index, features)
+                standard = standard_columns(ep, i, total, task_index)
+                table = episode_table(ep, standard, features)
                 if writer is not None and data_bytes + table.nbytes > config.data_files_size_in_mb * 2**20:
                     writer.close()
                     writer, data_cf, data_bytes = None, next_file(*data_cf, config.chunks_size), 0
@@ -437,18 +556,14 @@ def export_lerobot(episodes: list[str | os.PathLike], out: str | os.PathLike,
                     path = tmp / VIDEO_PATH.format(video_key=rgb_key, chunk_index=video_cf[0], file_index=video_cf[1])
                     video = VideoFile(path, fps_i, W, H, config)
                 ts_from, ts_to = video.add(ep.rgb)
-                for key, acc in stats.items():
-                    if key in STANDARD_FEATURES:
-                        col = table.column(key).to_numpy()
-                        acc.update(col)
-                    else:
-                        acc.update(getattr(ep, feature_role(key)))
+                stats.append(episode_stats(ep, standard, features, config))
                 rows.append({
                     "episode_index": i, "tasks": [task], "length": ep.n_frames,
                     "data/chunk_index": data_cf[0], "data/file_index": data_cf[1],
                     "dataset_from_index": total, "dataset_to_index": total + ep.n_frames,
                     f"videos/{rgb_key}/chunk_index": video_cf[0], f"videos/{rgb_key}/file_index": video_cf[1],
                     f"videos/{rgb_key}/from_timestamp": ts_from, f"videos/{rgb_key}/to_timestamp": ts_to,
+                    **stats_columns(stats[-1]),
                     "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
                     "tacit/episode_id": ep.episode_id, "tacit/placement": int(ep.placement),
                     "tacit/source": ep.source, "tacit/object_names": list(ep.object_names),
@@ -473,17 +588,23 @@ def export_lerobot(episodes: list[str | os.PathLike], out: str | os.PathLike,
 
 
 def _episodes_table(rows: list[dict]) -> pa.Table:
+    """``meta/episodes``; the ``stats/...`` columns typed as LeRobot's episode writer types them (pyarrow's
+    inference from the statistics as Python lists: float64, int64 or bool lists, nested for videos)."""
     types = {"tasks": pa.list_(pa.string()), "tacit/object_names": pa.list_(pa.string()),
              "tacit/episode_id": pa.string(), "tacit/source": pa.string(), "tacit/attrs": pa.string()}
     cols = {}
     for key in rows[0]:
         values = [r[key] for r in rows]
+        if key.startswith("stats/"):
+            cols[key] = pa.array([v.tolist() for v in values])
+            continue
         typ = types.get(key, pa.float64() if key.endswith("_timestamp") else pa.int64())
         cols[key] = pa.array(values, type=typ)
     return pa.table(cols)
 
 
-def _write_meta(tmp: Path, features: dict, rows: list[dict], tasks: dict[str, int], stats: dict[str, RunningStats],
+def _write_meta(tmp: Path, features: dict, rows: list[dict], tasks: dict[str, int],
+                stats: list[dict[str, dict[str, np.ndarray]]],
                 calibrations: list[dict], fps: int, total: int, config: LeRobotExportConfig) -> None:
     meta = tmp / "meta"
     ep_path = tmp / EPISODES_PATH.format(chunk_index=0, file_index=0)
@@ -492,7 +613,9 @@ def _write_meta(tmp: Path, features: dict, rows: list[dict], tasks: dict[str, in
     # LeRobot reads the tasks with pandas, the task string as the index
     pd.DataFrame({"task_index": list(tasks.values())}, index=pd.Index(list(tasks), name="task")).to_parquet(
         meta / "tasks.parquet")
-    (meta / "stats.json").write_text(json.dumps({k: s.result() for k, s in stats.items()}, indent=1))
+    aggregate = aggregate_stats(stats)
+    (meta / "stats.json").write_text(json.dumps({k: {name: v.tolist() for name, v in st.items()}
+                                                 for k, st in aggregate.items()}, indent=1))
     info = {
         "codebase_version": CODEBASE_VERSION, "robot_type": config.robot_type, "fps": fps,
         "total_episodes": len(rows), "total_frames": total, "total_tasks": len(tasks),

@@ -1,4 +1,4 @@
-"""LeRobot v3 datasets into raw episodes (issue 10, item 2).
+"""LeRobot v3 datasets into raw episodes.
 
 A mapping (JSON, docs/data-format.md "LeRobot v3") names the LeRobot feature of each raw array
 (its ``features``: roles ``rgb``, ``depth``, ``tactile_depth``, ``tactile_force``,
@@ -137,8 +137,12 @@ def _first_line(exc: BaseException) -> str:
 
 def column_array(col: pa.ChunkedArray | pa.Array) -> tuple[np.ndarray | None, str]:
     """(T, *dims) values of a scalar, fixed-size-list or nested-list column; (None, why) when its rows are
-    ragged or null."""
+    ragged or null. Both layouts of N-D features read the same: plain nested lists (our exports before
+    the ArrayND types), and ``datasets``' ArrayND columns, whose storage is those lists (read as the
+    lists where the extension type is not registered, as the type, unwrapped here, where it is)."""
     arr = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
+    if isinstance(arr.type, pa.BaseExtensionType):
+        arr = arr.storage
     T = len(arr)
     dims = []
     while pa.types.is_list(arr.type) or pa.types.is_fixed_size_list(arr.type) or pa.types.is_large_list(arr.type):
@@ -219,8 +223,8 @@ class _Reader:
         if not files:
             self.fail(None, "meta/episodes", "chunk-*/file-*.parquet files", "none")
         rows = []
-        for f in files:
-            rows += self._read_parquet(None, f).to_pylist()
+        for f in files:  # the per-episode statistics (stats/...) are not needed for the import
+            rows += self._read_parquet(None, f, skip_prefix="stats/").to_pylist()
         for r in rows:
             for c in EPISODE_COLUMNS:
                 if c not in r or r[c] is None:
@@ -228,9 +232,12 @@ class _Reader:
         rows.sort(key=lambda r: r["episode_index"])
         return rows
 
-    def _read_parquet(self, episode, path: Path) -> pa.Table:
+    def _read_parquet(self, episode, path: Path, skip_prefix: str | None = None) -> pa.Table:
         try:
-            return pq.read_table(str(path))
+            if skip_prefix is None:
+                return pq.read_table(str(path))
+            names = pq.read_schema(str(path)).names
+            return pq.read_table(str(path), columns=[c for c in names if not c.startswith(skip_prefix)])
         except (OSError, pa.ArrowException) as exc:
             self.fail(episode, str(path.relative_to(self.dir)), "a readable parquet file", _first_line(exc))
 
