@@ -399,6 +399,16 @@ def test_statistics_of_hand_built_values():
     for name in ("min", "max", "mean", *QUANTILES[1:4]):
         assert st[name].shape == (3, 1, 1) and np.allclose(st[name].reshape(-1), [1.0, 0.0, 0.2], atol=1e-9), name
     assert np.allclose(st["std"], 0) and st["count"].tolist() == [5]
+    # integer columns are counted value by value (exactly), unless their range is too wide: the same
+    # statistics as their values as float64 (same histogram edges, so the same quantiles)
+    depth = np.random.default_rng(5).integers(0, 3000, (40, 3, 4)).astype(np.uint16)
+    counted = lerobot.feature_episode_stats(depth, {"dtype": "uint16", "shape": [3, 4]}, CONFIG)
+    floats = lerobot.feature_episode_stats(depth.astype(np.float64), {"dtype": "float64", "shape": [3, 4]}, CONFIG)
+    for name in counted:
+        assert np.allclose(counted[name], floats[name], rtol=1e-12, atol=0), name
+    wide = lerobot.feature_episode_stats(np.array([0, 10**9, 5, 7], np.int64), {"dtype": "int64", "shape": [1]}, CONFIG)
+    assert wide["min"].tolist() == [0] and wide["max"].tolist() == [10**9] and wide["count"].tolist() == [4]
+    assert np.allclose(wide["mean"], [(10**9 + 12) / 4]) and np.allclose(wide["std"], np.std([0, 10**9, 5, 7]))
     # LeRobot's sample counts (its estimate_num_samples docstring) and its image strides
     for frames, samples in ((50, 50), (366, 100), (1000, 177), (2000, 299), (5000, 594), (10_000, 1000),
                             (20_000, 1681)):

@@ -325,29 +325,59 @@ def histogram_quantile(hist: np.ndarray, edges: np.ndarray, target: float) -> fl
     return float(edges[idx] + (target - before) / in_bin * (edges[idx + 1] - edges[idx]))
 
 
+def histogram_bins(edges: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """The bin of each value among ``edges`` as np.histogram bins them (LeRobot's histograms): bin j
+    holds edges[j] <= x < edges[j + 1], the last bin its right edge too; -1 outside."""
+    bins = len(edges) - 1
+    j = np.searchsorted(edges, values, side="right") - 1
+    j = np.where(j == bins, np.where(values == edges[-1], bins - 1, -1), j)
+    return j
+
+
+def _integer_counts(rows: np.ndarray, blocks: list[slice], lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
+    """Per column, how often each value lo..hi occurs (integer or bool rows)."""
+    lo64, hi64 = lo.astype(np.int64), hi.astype(np.int64)
+    counts = [np.zeros(int(h - lo) + 1, np.int64) for lo, h in zip(lo64, hi64)]
+    for b in blocks:
+        block = rows[b]
+        for i, c in enumerate(counts):
+            c += np.bincount(block[:, i].astype(np.int64) - lo64[i], minlength=len(c))
+    return counts
+
+
 def column_stats(rows: np.ndarray, count: int, config: LeRobotExportConfig) -> dict[str, np.ndarray]:
     """One feature's statistics over ``rows`` (N, D), per column, as LeRobot's ``get_feature_stats``
     on one batch: ``min`` and ``max`` (in the rows' dtype), ``mean`` and ``std`` (population),
     ``count`` (``[count]``), and each quantile read from a histogram of ``quantile_bins`` equal bins
-    over [min - ``histogram_pad``, max + ``histogram_pad``] (``histogram_quantile``). Mean and std
-    accumulate in float64 (LeRobot squares the rows in their own dtype, which overflows for uint8
-    and uint16); the blocks of ``stats_block_values`` values bound the memory."""
+    over [min - ``histogram_pad``, max + ``histogram_pad``] (``histogram_bins``, ``histogram_quantile``).
+    Mean and std are float64 (LeRobot squares the rows in their own dtype, which overflows for uint8
+    and uint16): integer and bool columns (of a range below a block) from the count of each of their
+    values, exactly, other columns in two passes; blocks of ``stats_block_values`` values bound the memory."""
     n, d = rows.shape
     step = max(1, config.stats_block_values // max(d, 1))
     blocks = [slice(a, min(a + step, n)) for a in range(0, n, step)]
     lo, hi = rows.min(axis=0), rows.max(axis=0)
-    mean = sum(rows[b].sum(axis=0, dtype=np.float64) for b in blocks) / n
-    m2 = sum(np.square(rows[b].astype(np.float64) - mean).sum(axis=0) for b in blocks)
     bins = config.quantile_bins
     edges = [np.linspace(lo[i] - config.histogram_pad, hi[i] + config.histogram_pad, bins + 1) for i in range(d)]
     hist = np.zeros((d, bins))
-    for b in blocks:
-        block = rows[b]
-        for i in range(d):
-            # bin j holds edges[j] <= x < edges[j + 1], the last bin its right edge too (np.histogram's bins)
-            j = np.searchsorted(edges[i], block[:, i], side="right") - 1
-            j = np.where(j == bins, bins - 1, j)
-            hist[i] += np.bincount(j[(j >= 0) & (j < bins)], minlength=bins)
+    counted = rows.dtype.kind in "biu" and n and int((hi.astype(np.int64) - lo.astype(np.int64)).max()) < step
+    if counted:
+        mean, m2 = np.zeros(d), np.zeros(d)
+        for i, c in enumerate(_integer_counts(rows, blocks, lo, hi)):
+            values = np.arange(len(c), dtype=np.int64) + int(lo[i])
+            mean[i] = (values * c).sum() / n
+            m2[i] = (c * np.square(values - mean[i])).sum()
+            present = c > 0
+            hist[i] = np.bincount(histogram_bins(edges[i], values[present].astype(rows.dtype)), weights=c[present],
+                                  minlength=bins)
+    else:
+        mean = sum(rows[b].sum(axis=0, dtype=np.float64) for b in blocks) / n
+        m2 = sum(np.square(rows[b].astype(np.float64) - mean).sum(axis=0) for b in blocks)
+        for b in blocks:
+            block = rows[b]
+            for i in range(d):
+                j = histogram_bins(edges[i], block[:, i])
+                hist[i] += np.bincount(j[j >= 0], minlength=bins)
     out = {"min": lo, "max": hi, "mean": mean, "std": np.sqrt(m2 / n), "count": np.array([count], np.int64)}
     for q in config.quantiles:
         out[quantile_name(q)] = np.array([histogram_quantile(hist[i], edges[i], q * n) for i in range(d)])
