@@ -6,7 +6,7 @@ core each); a step is one `dagster asset materialize -m assets.definitions --sel
 [--partition P]` call. Partition keys of the policy x seed assets read "<policy>|<seed>";
 ``ALL_EPISODES`` stands for every registered episode partition of the task, which
 ``run_all`` turns into one `--partition-range first...last` run once the raw step has
-registered them (issue 11).
+registered them.
 """
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from policies.config import POLICY_NAMES
 from .resources import BENCHMARK_TASKS, DEFAULT_TASKS
 from .training import SEEDS
 
-DEFAULT_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit")  # seed 1 of A1, A2 and TACIT on ball (issue #4)
-CURVE_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit", "tacit_oracle")  # learning curves on ball (issue #8)
+DEFAULT_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit")  # seed 1 of A1, A2 and TACIT on ball and peg (make run)
+CURVE_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit", "tacit_oracle")  # learning curves on ball (make curves)
 SIM_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit")  # Table IV / V columns: A1, A2, TACIT, training seed 1
 PLANS = ("default", "reproduce", "curves", "sim")
 ALL_EPISODES = "<every episode>"
@@ -44,8 +44,9 @@ def stages(name: str = "default") -> list[list[Step]]:
         return out
     out = data_stages(DEFAULT_TASKS)
     if name == "default":
-        out.append([("ball/policy,ball/rollouts", f"{p}|1") for p in DEFAULT_POLICIES])
-        out.append([("ball/report", None)])
+        # Table II's ball and peg columns, Table III's rows and the approach table of both tasks
+        out.append([(f"{t}/policy,{t}/rollouts", f"{p}|1") for t in DEFAULT_TASKS for p in DEFAULT_POLICIES])
+        out.append([(f"{t}/report", None) for t in DEFAULT_TASKS])
     elif name == "curves":
         out.append([("ball/learning_curves", p) for p in CURVE_POLICIES])
         out.append([("ball/report", None)])

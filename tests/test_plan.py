@@ -26,12 +26,12 @@ def test_plan_selects_existing_assets_and_partitions(plan):
             assert partition is None or partition in partitions, partition
 
 
-def test_default_plan_is_the_papers_seed_one_ball_comparison():
+def test_default_plan_is_the_papers_seed_one_comparison_on_ball_and_peg():
     plan = stages("default")
     assert plan[1] == [(f"{t}/episode_labels", ALL_EPISODES) for t in ("ball", "peg")]
-    trained = [p for sel, p in plan[3]]
-    assert trained == ["a1_dp3|1", "a2_vt_fusion|1", "tacit|1"]
-    assert plan[-1] == [("ball/report", None)]
+    assert plan[3] == [(f"{t}/policy,{t}/rollouts", f"{p}|1") for t in ("ball", "peg")
+                       for p in ("a1_dp3", "a2_vt_fusion", "tacit")]
+    assert plan[-1] == [("ball/report", None), ("peg/report", None)]
 
 
 def test_reproduce_plan_covers_both_tasks_five_policies_three_seeds():
