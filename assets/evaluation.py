@@ -46,14 +46,25 @@ def rollout_config(settings: TacitSettings, task: str) -> RolloutConfig:
                                trials_per_placement=settings.eval_trials(task))
 
 
+def closed_loop_config(settings: TacitSettings, task: str, split: str) -> ClosedLoopConfig:
+    """The closed-loop config of one rollout asset of ``task`` (``split``: primary or heldout) before the
+    checkpoint's own protocol is applied (``closed_loop.checkpoint_protocol``)."""
+    return ClosedLoopConfig(split=split, workers=settings.eval_workers, rollout=rollout_config(settings, task),
+                            sim=sim_config(settings), observation=observation_config(settings, task),
+                            max_placements=settings.eval_max_placements)
+
+
+def sim_record(settings: TacitSettings, task: str) -> dict:
+    """The simulator settings that this code location sets (camera resolution, start-pose jitter), as a
+    stored trial summary records them."""
+    sim = sim_config(settings).for_task(task)
+    return {"camera": [int(sim.camera.width), int(sim.camera.height)], "start_arm_jitter": float(sim.start_arm_jitter)}
+
+
 def run_settings(settings: TacitSettings, task: str, checkpoint: str) -> dict:
     """The settings a stored trial summary records (and its digest separates): the checkpoint's profile,
-    training budget, schedule horizon and training/observation identities, and the simulator settings
-    that this code location sets (camera resolution, start-pose jitter)."""
-    sim = sim_config(settings).for_task(task)
-    return {**checkpoint_settings(checkpoint),
-            "sim": {"camera": [int(sim.camera.width), int(sim.camera.height)],
-                    "start_arm_jitter": float(sim.start_arm_jitter)}}
+    training budget, schedule horizon and training/observation identities, and ``sim_record``."""
+    return {**checkpoint_settings(checkpoint), "sim": sim_record(settings, task)}
 
 
 def demo_start_metadata(context, settings: TacitSettings, task: str, checkpoint: str) -> dict:
@@ -98,9 +109,7 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
         if not ckpt.exists():
             raise FileNotFoundError(f"task {task}: checkpoint {ckpt} missing: materialise {task}/policy "
                                     f"[{policy}|{seed}] first")
-        cfg = ClosedLoopConfig(split=split, workers=settings.eval_workers, rollout=rollout_config(settings, task),
-                               sim=sim_config(settings), observation=observation_config(settings, task),
-                               max_placements=settings.eval_max_placements)
+        cfg = closed_loop_config(settings, task, split)
         design = ts.design_record(checkpoint_protocol(str(ckpt), task, cfg).rollout)  # as the closed loop runs it
         record_settings, run_id = run_settings(settings, task, str(ckpt)), ts.new_run_id()
 
