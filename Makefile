@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 export DAGSTER_HOME ?= $(CURDIR)/.dagster_home
 export MPLBACKEND := Agg
 
-.PHONY: env lock run lint test bench validate dev reproduce curves sim clean postgres-server
+.PHONY: env lock run lint test bench validate dev reproduce curves sim study clean postgres-server
 
 env: $(STAMP)
 
@@ -55,6 +55,14 @@ curves: env $(DAGSTER_HOME)/dagster.yaml
 # the simulation benchmark: fruit, peg_grid, cube and handover, A1, A2 and TACIT at seed 1, Tables IV and V (see README for its time)
 sim: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan sim
+
+# the paper's study, resumable: Tables IV and V (the cells of `make sim`) and Table VI's three-seed controls on ball
+# and peg_grid, seed 1 of every cell first; a rollout whose summary is stored is skipped (docs/study.md).
+# STUDY_FLAGS adds options, e.g. STUDY_FLAGS="--only table6-seed1 --commit-results"; `--list` prints the plan and
+# its time estimate
+STUDY_FLAGS ?=
+study: env $(DAGSTER_HOME)/dagster.yaml
+	$(BIN)/python -m assets.run_all --plan study $(STUDY_FLAGS)
 
 lint: env
 	$(BIN)/ruff check .

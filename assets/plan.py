@@ -1,5 +1,6 @@
-"""Which selections `make run` (default), `make reproduce` (the full study), `make curves` and `make sim`
-(the simulation benchmark, Tables IV and V) materialise.
+"""Which selections `make run` (default), `make reproduce` (both robot-like tasks, every policy and seed),
+`make curves`, `make sim` (the simulation benchmark, Tables IV and V) and `make study` (Tables IV, V and
+VI at the paper's design, resumable: ``assets/study.py``, docs/study.md) materialise.
 
 A plan is a list of stages; a stage is a list of steps that may run side by side (one
 core each); a step is one `dagster asset materialize -m assets.definitions --select SEL
@@ -18,7 +19,7 @@ from .training import SEEDS
 DEFAULT_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit")  # seed 1 of A1, A2 and TACIT on ball (issue #4)
 CURVE_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit", "tacit_oracle")  # learning curves on ball (issue #8)
 SIM_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit")  # Table IV / V columns: A1, A2, TACIT, training seed 1
-PLANS = ("default", "reproduce", "curves", "sim")
+PLANS = ("default", "reproduce", "curves", "sim", "study")
 ALL_EPISODES = "<every episode>"
 
 Step = tuple[str, "str | None"]
@@ -33,9 +34,18 @@ def data_stages(tasks: tuple[str, ...]) -> list[list[Step]]:
     ]
 
 
-def stages(name: str = "default") -> list[list[Step]]:
+def stages(name: str = "default", parts=None) -> list[list[Step]]:
+    """The stages of plan ``name``; ``parts`` selects parts of the study plan (``study.PARTS``; None:
+    all). The study plan here lists every step; ``run_all`` leaves out the cells already stored."""
     if name not in PLANS:
         raise ValueError(f"plan {name!r}: expected one of {PLANS}")
+    if name == "study":
+        from .resources import TacitSettings
+        from .study import study_plan
+
+        return study_plan(TacitSettings(), parts, resume=False).stages
+    if parts:
+        raise ValueError(f"plan {name!r}: parts select steps of the study plan only, got {parts!r}")
     if name == "sim":  # the simulation benchmark (BENCHMARK_TASKS), A1, A2, TACIT at seed 1
         out = data_stages(BENCHMARK_TASKS)
         out.append([(f"{t}/policy,{t}/rollouts,{t}/heldout_rollouts", f"{p}|1")

@@ -4,6 +4,11 @@ Each step is one `dagster asset materialize -m assets.definitions --select ...` 
 same command CI users type, so the runs land in $DAGSTER_HOME and show in `dagster dev`.
 Steps of a stage run side by side, `--jobs` at a time, each on one core (torch and
 OpenMP threads 1, rollout sessions in-process). `--list` prints the plan.
+
+`--plan study` (`make study`, docs/study.md) resumes: a rollout whose per-trial summary the store
+already holds for the current design and settings is skipped (each skip printed with its reason);
+`--only` selects parts of it, `--rerun` runs every step, and `--list` adds each step's time estimate.
+`--commit-results` commits each finished rollout's stored summary, and nothing else, as it goes.
 """
 from __future__ import annotations
 
@@ -44,9 +49,10 @@ def command(selection: str, partition: str | None, resolve: bool = True) -> list
     return cmd + (["--partition", partition] if partition else [])
 
 
-def run_stage(steps, jobs: int, logdir: Path) -> None:
+def run_stage(steps, jobs: int, logdir: Path, on_done=None) -> None:
     """Run the steps of one stage, at most ``jobs`` at a time; output of each goes to its log
-    file and one line per finished step to stdout. Stops at the first failure."""
+    file and one line per finished step to stdout. Stops at the first failure. ``on_done(selection,
+    partition, start_time)`` is called after each step that succeeded."""
     from .plan import ALL_EPISODES
 
     env = dict(os.environ)
@@ -62,10 +68,10 @@ def run_stage(steps, jobs: int, logdir: Path) -> None:
             print(f"--> {name}   (log: {log})", flush=True)
             fh = open(log, "w")
             running.append((subprocess.Popen(command(sel, part), env=env, stdout=fh, stderr=subprocess.STDOUT), name,
-                            time.time(), log))
+                            time.time(), log, (sel, part)))
         time.sleep(1)
         for item in list(running):
-            proc, name, t0, log = item
+            proc, name, t0, log, step = item
             if proc.poll() is None:
                 continue
             running.remove(item)
@@ -75,6 +81,101 @@ def run_stage(steps, jobs: int, logdir: Path) -> None:
                 tail = log.read_text()[-3000:]
                 raise SystemExit(f"{tail}\nstep failed ({proc.returncode}): {name}; full log: {log}")
             print(f"<-- {name}: done in {time.time() - t0:.0f} s", flush=True)
+            if on_done is not None:
+                try:
+                    on_done(*step, t0)
+                except BaseException:
+                    for p, *_ in running:
+                        p.terminate()
+                    raise
+
+
+def prepare_instance() -> None:
+    """Create every SQLite storage once, before steps start side by side: two processes creating a
+    fresh instance's tables at the same time race ("table job_ticks already exists")."""
+    subprocess.run([str(BIN / "dagster"), "instance", "migrate"], check=True, stdout=subprocess.DEVNULL)
+
+
+def results_committer(reports_dir: str):
+    """``on_done`` of ``run_stage`` for ``--commit-results``: every store entry a finished step wrote is
+    committed on its own (``commit_results``); refused in one line before anything runs."""
+    from .commit_results import CommitRefused, ResultCommitter, commit_message, entries_written
+    from .study import rollout_cells
+
+    try:
+        committer = ResultCommitter.open(Path.cwd(), reports_dir)
+    except CommitRefused as exc:
+        raise SystemExit(str(exc)) from None
+
+    def on_done(selection: str, partition: str | None, t0: float) -> None:
+        from tacit_pipeline.evaluation import trial_store as ts
+
+        for task, policy, seed, split in rollout_cells(selection, partition):
+            entries = entries_written(reports_dir, task, policy, seed, split, since=t0 - FS_TIME_SLACK_S)
+            if not entries:
+                print(f"    {task} {policy} seed {seed} {split}: no summary stored since the step began; nothing "
+                      "committed", flush=True)
+            for entry in entries:
+                n = ts.read_summary(entry, task=task).record["trials"]
+                try:
+                    sha = committer.commit(entry, commit_message(task, policy, seed, split, n))
+                except CommitRefused as exc:
+                    raise SystemExit(f"{exc} (the summary stays in {entry}, not committed)") from None
+                print(f"    committed {entry} ({n} trials): {sha[:12]}" if sha else
+                      f"    {entry}: nothing new to commit", flush=True)
+
+    return on_done
+
+
+FS_TIME_SLACK_S = 2.0  # a file's mtime may lag time.time() by the file system's timestamp granularity
+
+
+def print_study(sp, settings, jobs: int) -> None:
+    """``--list`` of the study plan: each step's command, its cells and estimate, what is skipped and
+    why, and the estimated total with the measurements it uses."""
+    from .study_estimate import measurements_text, step_estimate, wall_seconds
+    from .training import checkpoint_dir
+
+    print(f"study plan, parts: {', '.join(sp.parts)}")
+    stage_secs, unknown = [], 0
+    for i, stage in enumerate(sp.stages):
+        secs = []
+        for sel, part in stage:
+            print(f"stage {i}: {' '.join(command(sel, part, resolve=False)[1:])}")
+            trained = False
+            if part and "|" in part:
+                policy, seed = part.split("|")
+                trained = (checkpoint_dir(settings, sel.split("/")[0], policy, int(seed)) / "checkpoint.pt").exists()
+            est = step_estimate(settings, (sel, part), trained=trained)
+            cells = [c for s in sp.steps if s.step == (sel, part) for c in s.cells]
+            tables = "; ".join(f"{c.split} for {', '.join(c.parts)}" for c in cells)
+            print(f"    {tables + ' | ' if tables else ''}"
+                  + (f"~{est.seconds / 60:.0f} core-min: {est.basis}" if est.seconds is not None
+                     else f"not estimated: {est.basis}"))
+            if est.seconds is None:
+                unknown += 1
+            else:
+                secs.append(est.seconds)
+        stage_secs.append(secs)
+    for s, reasons in sp.narrowed:
+        print(f"narrowed {s.selection} --partition {s.partition}: " + "; ".join(reasons))
+    for s, reasons in sp.skipped:
+        print(f"skip {s.selection} --partition {s.partition}: " + "; ".join(reasons))
+    parallel = min(max(1, jobs), os.cpu_count() or 1)
+    total = sum(map(sum, stage_secs))
+    print(f"estimate: {sum(map(len, sp.stages))} steps, {total / 3600:.1f} core-hours at the measured rates; "
+          f"--jobs {jobs} on {os.cpu_count()} cores: about {wall_seconds(stage_secs, parallel) / 3600:.1f} hours "
+          f"(upper bound for the closed loop: every trial at its whole horizon"
+          f"{f'; {unknown} steps not estimated' if unknown else ''}). Measurements used:")
+    for line in measurements_text():
+        print(f"    {line}")
+
+
+def print_skips(sp) -> None:
+    for s, reasons in sp.skipped:
+        print(f"skip {s.selection} --partition {s.partition}: " + "; ".join(reasons), flush=True)
+    for s, reasons in sp.narrowed:
+        print(f"narrowed to {s.selection} --partition {s.partition}: " + "; ".join(reasons), flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -85,24 +186,56 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plan", default="default", choices=PLANS)
     ap.add_argument("--jobs", type=int, default=int(os.environ.get("TACIT_JOBS", "3")),
                     help="steps side by side (3 keeps both cores busy while three policies train)")
+    ap.add_argument("--only", action="append", metavar="PARTS",
+                    help="study plan: only these parts, comma-separated (table4, table5, table6-seed1, table6-seed2, "
+                         "table6-seed3, reports; sim, table6, all); default: $TACIT_STUDY_PARTS, else all")
+    ap.add_argument("--rerun", action="store_true",
+                    help="study plan: run every selected step, even where its summaries are stored")
+    ap.add_argument("--commit-results", action="store_true",
+                    help="after each finished step, git add and commit each per-trial summary it stored "
+                         "(<reports_dir>/<task>/trials/<entry>), nothing else; refused when the checkout has "
+                         "other staged changes")
     args = ap.parse_args(argv)
     from .plan import stages
+    from .study import PARTS_ENV
 
-    plan = stages(args.plan)
+    if args.only and args.plan != "study":
+        ap.error("--only selects parts of --plan study")
+    sp = None
+    if args.plan == "study":
+        from .resources import TacitSettings
+        from .study import study_plan
+
+        settings = TacitSettings()
+        try:
+            sp = study_plan(settings, args.only or os.environ.get(PARTS_ENV, "").split(","), resume=not args.rerun)
+        except ValueError as exc:
+            raise SystemExit(str(exc)) from None
+        plan = sp.stages
+    else:
+        plan = stages(args.plan)
     if args.list:
+        if sp is not None:
+            print_study(sp, settings, args.jobs)
+            return 0
         for i, stage in enumerate(plan):
             for sel, part in stage:
                 print(f"stage {i}: {' '.join(command(sel, part, resolve=False)[1:])}")
         return 0
+    on_done = None
+    if args.commit_results:
+        from .resources import TacitSettings
+
+        on_done = results_committer(TacitSettings().reports_dir)
+    if sp is not None:
+        print_skips(sp)
     logdir = Path(os.environ.get("DAGSTER_HOME", ".dagster_home")) / "run_logs"
     logdir.mkdir(parents=True, exist_ok=True)
-    # create every SQLite storage once, before steps start side by side: two processes creating a
-    # fresh instance's tables at the same time race ("table job_ticks already exists")
-    subprocess.run([str(BIN / "dagster"), "instance", "migrate"], check=True, stdout=subprocess.DEVNULL)
+    prepare_instance()
     t0 = time.time()
     for i, stage in enumerate(plan):
         print(f"\n=== stage {i + 1}/{len(plan)}: {len(stage)} step(s)", flush=True)
-        run_stage(stage, args.jobs, logdir)
+        run_stage(stage, args.jobs, logdir, on_done)
     print(f"\nall {sum(len(s) for s in plan)} steps done in {(time.time() - t0) / 60:.1f} min")
     return 0
 
