@@ -116,10 +116,10 @@ def results_committer(reports_dir: str):
                 print(f"    {task} {policy} seed {seed} {split}: no summary stored since the step began; nothing "
                       "committed", flush=True)
             for entry in entries:
-                n = ts.read_summary(entry, task=task).record["trials"]
                 try:
+                    n = ts.read_summary(entry, task=task).record["trials"]
                     sha = committer.commit(entry, commit_message(task, policy, seed, split, n))
-                except CommitRefused as exc:
+                except (CommitRefused, ValueError) as exc:
                     raise SystemExit(f"{exc} (the summary stays in {entry}, not committed)") from None
                 print(f"    committed {entry} ({n} trials): {sha[:12]}" if sha else
                       f"    {entry}: nothing new to commit", flush=True)
@@ -152,21 +152,22 @@ def print_study(sp, settings, jobs: int) -> None:
             print(f"    {tables + ' | ' if tables else ''}"
                   + (f"~{est.seconds / 60:.0f} core-min: {est.basis}" if est.seconds is not None
                      else f"not estimated: {est.basis}"))
+            for c in cells:  # why a cell with something in the store runs all the same
+                status = sp.status.get(c.key)
+                if status is not None and status.kind != "missing":
+                    print(f"    runs: {status.reason}")
             if est.seconds is None:
                 unknown += 1
             else:
                 secs.append(est.seconds)
         stage_secs.append(secs)
-    for s, reasons in sp.narrowed:
-        print(f"narrowed {s.selection} --partition {s.partition}: " + "; ".join(reasons))
-    for s, reasons in sp.skipped:
-        print(f"skip {s.selection} --partition {s.partition}: " + "; ".join(reasons))
+    print_skips(sp)
     parallel = min(max(1, jobs), os.cpu_count() or 1)
     total = sum(map(sum, stage_secs))
     print(f"estimate: {sum(map(len, sp.stages))} steps, {total / 3600:.1f} core-hours at the measured rates; "
           f"--jobs {jobs} on {os.cpu_count()} cores: about {wall_seconds(stage_secs, parallel) / 3600:.1f} hours "
           f"(upper bound for the closed loop: every trial at its whole horizon"
-          f"{f'; {unknown} steps not estimated' if unknown else ''}). Measurements used:")
+          f"{f'; {unknown} steps not estimated' if unknown else ''}). Its measured inputs:")
     for line in measurements_text():
         print(f"    {line}")
 

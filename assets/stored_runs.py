@@ -51,13 +51,19 @@ class ExpectedRun:
         return int(round(self.design["horizon_s"] * self.design["control_rate_hz"]))
 
 
+STATUS_KINDS = ("stored", "missing", "other", "short", "unreadable", "underivable")
+
+
 @dataclass(frozen=True)
 class StoreStatus:
-    """Whether the store holds the expected run's summary (``entry``), and why (one line)."""
+    """Whether the store holds the expected run's summary (``entry``), and why (one line). ``kind``:
+    stored; missing (nothing of the cell); other (summaries of other design or settings only); short
+    (fewer trials than the design); unreadable; underivable (settings not derivable here)."""
 
     done: bool
     reason: str
     entry: Path | None = None
+    kind: str = "missing"
 
 
 def arms(task: str) -> int:
@@ -143,20 +149,22 @@ def store_status(settings: TacitSettings, run: ExpectedRun) -> StoreStatus:
     store = ts.store_dir(settings.reports_dir, run.task)
     what = f"{run.task} {run.policy} seed {run.seed} {run.split}"
     if run.digest is None:
-        return StoreStatus(False, f"{what}: settings not derivable without a training set (recorded data)")
+        return StoreStatus(False, f"{what}: settings not derivable without a training set (recorded data)",
+                           kind="underivable")
     entry = store / run.name
     if entry.is_dir():
         try:
             stored = ts.read_summary(entry, task=run.task)
         except ValueError as exc:
-            return StoreStatus(False, f"{what}: stored summary unreadable: {exc}")
+            return StoreStatus(False, f"{what}: stored summary unreadable: {exc}", entry, "unreadable")
         n = int(stored.record["trials"])
         if n < run.trials:
-            return StoreStatus(False, f"{what}: stored summary {entry} has {n} of the design's {run.trials} trials")
-        return StoreStatus(True, f"{what}: stored, {n} trials, in {entry}", entry)
+            return StoreStatus(False, f"{what}: stored summary {entry} has {n} of the design's {run.trials} trials",
+                               entry, "short")
+        return StoreStatus(True, f"{what}: stored, {n} trials, in {entry}", entry, "stored")
     prefix = ts.entry_name(run.policy, run.seed, run.split, "")
     others = sorted(p.name for p in store.glob(f"{prefix}*") if p.is_dir()) if store.is_dir() else []
     if others:
         return StoreStatus(False, f"{what}: no summary of these design and settings (digest {run.digest}); the "
-                                  f"store has {', '.join(others)} of others")
+                                  f"store has {', '.join(others)} of others", kind="other")
     return StoreStatus(False, f"{what}: no summary stored")

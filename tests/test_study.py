@@ -180,9 +180,11 @@ def test_a_stored_summary_skips_its_cell_and_only_that(tmp_path):
     assert ("peg_grid/policy,peg_grid/rollouts,peg_grid/heldout_rollouts", "tacit|1") not in steps
     assert ("ball/policy,ball/rollouts", "a2_vt_fusion|1") in steps
     other = plan.status[("ball", "a2_vt_fusion", 1, "primary")]
-    assert not other.done and "the store has a2_vt_fusion__seed1__primary__" in other.reason
+    assert (other.done, other.kind) == (False, "other")
+    assert "the store has a2_vt_fusion__seed1__primary__" in other.reason
     short = plan.status[("ball", "tacit_contact", 1, "primary")]
-    assert not short.done and "has 10 of the design's 30 trials" in short.reason
+    assert (short.done, short.kind) == (False, "short") and "has 10 of the design's 30 trials" in short.reason
+    assert plan.status[("ball", "a2_5_attention_unsupervised", 1, "primary")].kind == "missing"
     assert ("ball/policy,ball/rollouts", "tacit_contact|1") in steps
     # a changed design (one evaluation seed) is a new digest: nothing of the full design counts for it
     one = paper_settings(tmp_path, eval_sessions=1)
