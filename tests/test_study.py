@@ -206,6 +206,7 @@ def tiny_ball(tmp_path_factory):
     return settings
 
 
+@pytest.mark.slow
 def test_the_derived_entry_is_what_the_rollout_asset_stores(tiny_ball):
     settings = tiny_ball
     stored = {e.record["key"]["split"]: e for e in ts.read_store(settings.reports_dir, ["ball"])}
