@@ -10,7 +10,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from tacit_pipeline.labels.contact import PAPER_SIM_THETA_ON, task_event_config
+from tacit_pipeline.common.tasks import PAPER_SIM_THETA_ON
+from tacit_pipeline.labels.contact import task_event_config
 from tacit_pipeline.sim.camera import CameraConfig
 from tacit_pipeline.sim.config import SimConfig
 from tacit_pipeline.sim.env import SimEnv

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from tacit_pipeline.labels.contact import PAPER_SIM_THETA_ON, EventConfig, task_event_config
+from tacit_pipeline.common.tasks import PAPER_SIM_THETA_ON
+from tacit_pipeline.labels.contact import EventConfig, task_event_config
 from tacit_pipeline.labels.observation import ObservationConfig, episode_labels
 from tacit_pipeline.sim.camera import CameraConfig
 from tacit_pipeline.sim.cli import demo_schedule

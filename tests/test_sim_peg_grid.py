@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
+from tacit_pipeline.common.tasks import PAPER_SIM_THETA_ON
 from tacit_pipeline.evaluation.metrics import EvalConfig, object_moved
-from tacit_pipeline.labels.contact import PAPER_SIM_THETA_ON, task_event_config
+from tacit_pipeline.labels.contact import task_event_config
 from tacit_pipeline.sim.camera import CameraConfig
 from tacit_pipeline.sim.cli import demo_schedule
 from tacit_pipeline.sim.config import SimConfig

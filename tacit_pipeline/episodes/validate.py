@@ -26,6 +26,7 @@ import zarr
 
 from tacit_pipeline.common.atomic import ensure_dir_store
 from tacit_pipeline.common.integrity import MANIFEST_ATTR, chunk_faults
+from tacit_pipeline.common.tasks import control_rates
 from tacit_pipeline.episodes.format import (
     DTYPES,
     FINGERTIPS,
@@ -52,7 +53,7 @@ class ValidationConfig:
     depth_range_m: tuple[float, float] = (0.05, 20.0)  # camera returns closer/further than any depth camera gives
     gel_depth_range_m: tuple[float, float] = (0.0, 0.02)  # gel depth (the simulated gel rests at 9.0 mm)
     fps_tolerance: float = 0.1  # |median(dt) * fps - 1| above this: timestamps disagree with fps
-    expected_fps: tuple[float, ...] = (20.0, 30.0)
+    expected_fps: tuple[float, ...] = field(default_factory=control_rates)  # the registered tasks' rates (Hz)
     sources: tuple[str, ...] = ("sim", "robot")
     time_block: int = 50  # frames read at once by the value checks (bounded memory)
 

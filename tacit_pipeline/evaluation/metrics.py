@@ -26,7 +26,8 @@ import numpy as np
 import pandas as pd
 
 from tacit_pipeline.common.protocol import PROTOCOL
-from tacit_pipeline.sim.config import TaskConfig
+from tacit_pipeline.sim.stages import SECURED_STAGES, STAGE_CHAINS, displaced_frames, grasp_frames
+from tacit_pipeline.sim.task_config import TaskConfig
 
 AXES = ("x", "y", "z")
 TIP_COUNT = 3
@@ -41,7 +42,7 @@ class EvalConfig:
     horizon: float = PROTOCOL.horizon_s  # s, horizon of trial logs that do not record their own ``horizon_s``
     attention_window: float = 9.0  # s, attention-localisation window (paper)
     success_hold: int = TaskConfig.success_hold_steps  # consecutive steps the endpoint criterion must hold (paper)
-    moved_threshold: float = 0.020  # m, object counted as moved (ours; Table VI "peg moved")
+    moved_threshold: float = TaskConfig.moved_threshold  # m, object counted as moved (ours; Table VI "peg moved")
     n_resamples: int = 10000  # cluster-bootstrap resamples (ours)
     confidence: float = 0.95  # bootstrap interval level (paper)
     count_confidence: float = 0.95  # level of the Wilson score interval given with every count (ours)
@@ -127,11 +128,8 @@ def closest_approach(palm, obj) -> np.ndarray:
 
 def moved_frames(obj, config: EvalConfig = EvalConfig()) -> np.ndarray:
     """Per frame (T,) bool: the 3-D displacement of the object from its first logged position
-    exceeds ``moved_threshold`` in that frame. ``obj (T,3)``."""
-    o = np.asarray(obj, dtype=np.float64)
-    if o.ndim != 2 or o.shape[1] != 3 or o.shape[0] == 0:
-        raise ValueError(f"field 'obj': expected a non-empty (T, 3) array, got {o.shape}")
-    return _distance(o, o[0]) > config.moved_threshold
+    exceeds ``moved_threshold`` in that frame (the stage rules' ``sim.stages.displaced_frames``). ``obj (T,3)``."""
+    return displaced_frames(obj, config.moved_threshold)
 
 
 def object_moved(obj, config: EvalConfig = EvalConfig()) -> bool:
@@ -233,10 +231,8 @@ FAILURE_CATEGORIES = ("wrong_location", "not_secured", "not_completed", "out_of_
 
 
 def last_stage(task: str, stages: dict) -> str | None:
-    """The last stage along the task's chain (``sim.tasks.STAGE_CHAINS``) a trial reached, ``"none"`` when it
+    """The last stage along the task's chain (``sim.stages.STAGE_CHAINS``) a trial reached, ``"none"`` when it
     reached none, or None when ``stages`` (name -> bool) lacks one of the chain's stages."""
-    from tacit_pipeline.sim.tasks import STAGE_CHAINS
-
     chain = STAGE_CHAINS.get(task)
     if chain is None or any(s not in stages for s in chain):
         return None
@@ -247,13 +243,11 @@ def last_stage(task: str, stages: dict) -> str | None:
 def failure_category(task: str, reached: bool, success: bool, stages: dict, held_at_end: bool | None) -> str:
     """Failure category of one trial (Paper §IV-D/§V-A, derived from the stages; ours in detail):
     ``"success"``; ``"wrong_location"`` (pre-arrival: the palm never within ``reach_radius`` in the reach window,
-    as ``failure_phase``); after arrival ``"not_secured"`` (no stage of ``sim.tasks.SECURED_STAGES[task]``
+    as ``failure_phase``); after arrival ``"not_secured"`` (no stage of ``sim.stages.SECURED_STAGES[task]``
     reached: the hand reached the grasp region but never secured the object), ``"out_of_time_holding"``
     (secured, and at the trial's last frame a hand still holds an object: ``held_at_end``, the horizon ran out
     during the grasp), ``"not_completed"`` (secured, let go, not placed / inserted); ``"unstaged"`` when the
     trial's log lacks the stages or contacts these need (a post-arrival failure left unsplit)."""
-    from tacit_pipeline.sim.tasks import SECURED_STAGES
-
     if success:
         return "success"
     if not reached:
@@ -467,11 +461,9 @@ def _summarise_one(g: pd.DataFrame, row: dict, config: EvalConfig) -> dict:
 
 
 def held_at_end(g: pd.DataFrame) -> bool | None:
-    """Whether a hand still holds an object at a trial's last logged frame: ``sim.tasks.grasp_frames`` there (a
+    """Whether a hand still holds an object at a trial's last logged frame: ``sim.stages.grasp_frames`` there (a
     hand contact, ``hand_contact`` or ``hand_contact_arm1``, with an object's centre over ``grasp_rise`` above
     its first-frame height). None for a log without the contact columns."""
-    from tacit_pipeline.sim.tasks import grasp_frames
-
     contacts = [c for c in ("hand_contact", "hand_contact_arm1") if c in g.columns and g[c].notna().all()]
     if not contacts:
         return None

@@ -40,6 +40,7 @@ import pandas as pd
 
 from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.common.figures import figure_png, plot_attention_overlay, project_points  # noqa: F401  (re-exported)
+from tacit_pipeline.common.tasks import EVAL_SEEDS, benchmark_label, task_label, task_names, task_scene
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation.metrics import EvalConfig
 
@@ -52,7 +53,7 @@ POLICY_LABELS = {
     "tacit": "TACIT",
     "tacit_oracle": "TACIT oracle (true object position)",
 }
-MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",
+MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",  # (scene family, measure) or measure
                   "reach": "reached", "moved": "moved", "success": "success",
                   # stage metrics of the simulation benchmark (Table V): per-trial ``stage_*`` flags of the log
                   ("fruit", "stage_orange_lifted"): "orange lifted", ("fruit", "stage_lime_lifted"): "lime lifted",
@@ -70,10 +71,11 @@ CATEGORY_LABELS = {"wrong_location": "Wrong location (pre-arrival)", "not_secure
                    "not_completed": "Secured, not {done}", "out_of_time_holding": "Out of time, still holding",
                    "unstaged": "Post-arrival, stages not logged"}
 TASK_DONE = {"ball": "placed", "peg": "inserted", "peg_grid": "inserted", "fruit": "placed", "cube": "stacked",
-             "handover": "placed"}
-TASK_NAMES = {"peg_grid": "Peg grid"}  # a task's name at the head of a table row; others: the capitalised key
-SIM_TASK_LABELS = {"fruit": "Fruit placement", "peg_grid": "Peg insertion", "cube": "Cube stack",
-                   "handover": "Bimanual handover"}
+             "handover": "placed"}  # by scene family
+# Table V's held-out stage metrics per scene family (the summary's "moved" is peg_grid's displacement)
+SIM_STAGE_MEASURES = {"fruit": ("stage_orange_lifted", "stage_lime_lifted"),
+                      "cube": ("stage_cube1_lift_or_stack", "stage_cube1_stack", "stage_cube2_lift_or_stack"),
+                      "peg_grid": ("moved",)}
 COVERAGE_COLUMNS = ("events", "events_per_demo", "retained", "total", "percent", "demos_covered",
                     "peak_below_eta")
 
@@ -82,7 +84,8 @@ COVERAGE_COLUMNS = ("events", "events_per_demo", "retained", "total", "percent",
 class ReportConfig:
     """What the report shows (paper §IV-C/§V; our defaults where the paper is silent)."""
 
-    tasks: tuple[str, ...] = ("ball", "peg")  # shown even when absent (as "—"); others appended
+    # the robot-like tasks of the registry (common.tasks): shown even when absent (as "—"); others appended
+    tasks: tuple[str, ...] = field(default_factory=lambda: task_names(benchmark=False))
     primary_seed: int = 1  # the primary tables retain training seed 1 (paper §IV-C)
     seeds: tuple[int, ...] = (1, 2, 3)  # Table VI order
     main_policies: tuple[str, ...] = ("a1_dp3", "a2_vt_fusion", "tacit")
@@ -94,13 +97,11 @@ class ReportConfig:
     heldout_measures: tuple[str, ...] = ("reach", "moved", "success")
     # the simulation benchmark (§IV "Simulation", Tables IV and V): its tasks in the paper's row order, the
     # evaluation seeds whose success rates Table IV averages, and the held-out stage metrics of Table V
-    sim_tasks: tuple[str, ...] = ("fruit", "peg_grid", "cube", "handover")
-    eval_seeds: tuple[int, ...] = (0, 1, 42)
-    sim_stage_measures: tuple[tuple[str, tuple[str, ...]], ...] = (
-        ("fruit", ("stage_orange_lifted", "stage_lime_lifted")),
-        ("cube", ("stage_cube1_lift_or_stack", "stage_cube1_stack", "stage_cube2_lift_or_stack")),
-        ("peg_grid", ("moved",)),
-    )
+    sim_tasks: tuple[str, ...] = field(default_factory=lambda: task_names(benchmark=True))
+    eval_seeds: tuple[int, ...] = EVAL_SEEDS
+    sim_stage_measures: tuple[tuple[str, tuple[str, ...]], ...] = field(default_factory=lambda: tuple(
+        (t, SIM_STAGE_MEASURES[task_scene(t)]) for t in task_names(benchmark=True)
+        if task_scene(t) in SIM_STAGE_MEASURES))
     primary_split: str = "primary"
     heldout_split: str = "heldout"
     rings_m: tuple[float, ...] = (0.150, 0.300)  # offset-figure reference rings (paper Fig. 4b)
@@ -150,11 +151,11 @@ def _measures(task: str, cfg: ReportConfig) -> tuple[str, ...]:
 
 
 def _task_name(task: str) -> str:
-    return TASK_NAMES.get(task, task.capitalize())
+    return task_label(task)
 
 
 def _measure_label(task: str, measure: str) -> str:
-    return f"{_task_name(task)} {MEASURE_LABELS.get((task, measure), MEASURE_LABELS.get(measure, measure))}"
+    return f"{_task_name(task)} {MEASURE_LABELS.get((task_scene(task), measure), MEASURE_LABELS.get(measure, measure))}"
 
 
 # --------------------------------------------------------------------------- tables
@@ -290,7 +291,7 @@ def _count_row(counts: dict[str, tuple[int, int] | None], reference: str, others
 def _stage_measures(task: str) -> list[str]:
     """A task's stage-table rows: reach, its stages (``sim.tasks.TASK_STAGES``), and success where no stage is
     the success rule itself (ball's placed, peg's inserted)."""
-    from tacit_pipeline.sim.tasks import SUCCESS_STAGES, TASK_STAGES
+    from tacit_pipeline.sim.stages import SUCCESS_STAGES, TASK_STAGES
 
     stages = [f"{ev.STAGE_PREFIX}{n}" for n in TASK_STAGES.get(task, ())]
     return ["reach"] + stages + ([] if task in SUCCESS_STAGES else ["success"])
@@ -308,7 +309,7 @@ def table_stages(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportCon
     base = [p for p in cfg.main_policies if p != cfg.reference_policy]
     cols = [_label(p) for p in cfg.main_policies] + [f"p, {_label(cfg.reference_policy)} vs. {_label(b)}"
                                                      for b in base]
-    from tacit_pipeline.sim.tasks import SUCCESS_STAGES
+    from tacit_pipeline.sim.stages import SUCCESS_STAGES
 
     # the stage that is the success rule falls back on the trial's success where a log predates the stages
     done = f"{ev.STAGE_PREFIX}{SUCCESS_STAGES[task]}" if task in SUCCESS_STAGES else None
@@ -317,7 +318,7 @@ def table_stages(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportCon
         groups = {p: s[s["policy"] == p] if not s.empty else s for p in cfg.main_policies}
         counts = {p: _counts(g, m) or (_counts(g, "success") if m == done else None) for p, g in groups.items()}
         rows.append(_count_row(counts, cfg.reference_policy, base, cfg))
-        index.append(MEASURE_LABELS.get((task, m), MEASURE_LABELS.get(m, m)))
+        index.append(MEASURE_LABELS.get((task_scene(task), m), MEASURE_LABELS.get(m, m)))
     return pd.DataFrame(rows, index=pd.Index(index, name="Stage"), columns=cols)
 
 
@@ -330,14 +331,15 @@ def table_failures(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportC
     (``metrics.failure_category``: wrong location = pre-arrival; reached, not secured; secured, not placed /
     inserted; out of time while still holding). Trials whose logs lack the stages count under "stages not
     logged" (a column shown only when some trial needs it)."""
-    from tacit_pipeline.sim.tasks import STAGE_CHAINS, SUCCESS_STAGES
+    from tacit_pipeline.sim.stages import STAGE_CHAINS, SUCCESS_STAGES
 
     s = _split(summary, split or cfg.primary_split, cfg)
     s = s[(s["task"] == task) & (s["seed"] == cfg.primary_seed)] if not s.empty else s
     # a failed trial never reaches the stage that is the success rule itself (ball's placed, peg's inserted)
     chain = ["none"] + [c for c in STAGE_CHAINS.get(task, ()) if c != SUCCESS_STAGES.get(task)]
     last_cols = [f"Last: {MEASURE_LABELS.get(f'{ev.STAGE_PREFIX}{c}', c)}" for c in chain] + ["Last: not logged"]
-    cat_cols = [CATEGORY_LABELS[c].format(done=TASK_DONE.get(task, "completed")) for c in ev.FAILURE_CATEGORIES]
+    done = TASK_DONE.get(task_scene(task), "completed")
+    cat_cols = [CATEGORY_LABELS[c].format(done=done) for c in ev.FAILURE_CATEGORIES]
     cols = ["Trials", "Success"] + last_cols + cat_cols
     rows = []
     for p in cfg.main_policies:
@@ -402,7 +404,7 @@ def table_sim_success(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig())
             per_seed = g.groupby(_eval_seed_column(g))["success"].agg(["sum", "count"])
             row.append(seed_rates_cell(per_seed["sum"].astype(int).tolist(), per_seed["count"].tolist()))
         rows.append(row)
-    return pd.DataFrame(rows, index=pd.Index([SIM_TASK_LABELS.get(t, t) for t in cfg.sim_tasks], name="Task"),
+    return pd.DataFrame(rows, index=pd.Index([benchmark_label(t) for t in cfg.sim_tasks], name="Task"),
                         columns=[_label(p) for p in cfg.main_policies])
 
 
@@ -768,7 +770,7 @@ def mark_shadowed(name: str, tab: pd.DataFrame, cells, cfg: ReportConfig = Repor
                 mark(f"{task} {lab} seed {seed}", col)
         elif split == cfg.primary_split and primary:
             cells_of = {"table2_reach_success": [(lab, f"{_task_name(task)} {m}") for m in ("reach", "success")],
-                        "table4_sim_success": [(SIM_TASK_LABELS.get(task, task), lab)],
+                        "table4_sim_success": [(benchmark_label(task), lab)],
                         "table3_slopes": [(f"{task} {a}", lab) for a in cfg.eval.slope_axes],
                         "table_approach": [(f"{task} {lab}", c) for c in t.columns]}
             for row, col in cells_of.get(name, []):
@@ -904,8 +906,8 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         if name == "table4_sim_success":
             design = sim_design_lines(summary, cfg)
             md += (["Design of these runs:", ""] + [f"- {line}" for line in design] + [""] if design else
-                   ["No simulation-benchmark task was run (design: seeds 0, 1, 42, each traversing the placement "
-                    "set; the paper's is three sweeps per seed).", ""])
+                   [f"No simulation-benchmark task was run (design: seeds {', '.join(map(str, cfg.eval_seeds))}, each "
+                    "traversing the placement set; the paper's is three sweeps per seed).", ""])
 
     if sources is not None:
         tab = table_sources(sources)

@@ -57,6 +57,7 @@ import pandas as pd
 import torch
 
 from tacit_pipeline.common.protocol import PROTOCOL
+from tacit_pipeline.common.tasks import EVAL_SEEDS, ROBOT_RATE
 
 AXES = ("x", "y", "z")
 
@@ -66,13 +67,13 @@ class RolloutConfig:
     """Closed-loop protocol (paper §IV-C, §IV-D; "ours" where the paper leaves it open)."""
 
     horizon_s: float = PROTOCOL.horizon_s  # policy-execution horizon (paper)
-    fps: float = 20.0  # control rate (paper: hardware 20 Hz)
+    fps: float = ROBOT_RATE.control_hz  # control rate (paper: hardware 20 Hz; closed loop: the task's own)
     # executed actions per policy call before replanning; None: the policy's own (its ``n_action_steps``
     # attribute; closed-loop evaluation passes the checkpoint's)
     n_action_steps: int | None = None
     placements: tuple[int, ...] = (0, 1, 2, 3, 4)  # evaluated placement regions (paper: five)
     trials_per_placement: int = 2  # per session (paper)
-    session_seeds: tuple[int, ...] = (0, 1, 42)  # one per session (paper's evaluation seeds)
+    session_seeds: tuple[int, ...] = EVAL_SEEDS  # one per session (paper's evaluation seeds)
     active_depth: float = PROTOCOL.active_depth  # m, taxel activation depth (closed loop: the checkpoint's)
     sensed_tips: tuple[int, ...] = (0, 1, 2)  # fingertip_poses rows of thumb, index, middle
     stop_on_success: bool = True  # end the trial once success is decided (ours)
@@ -185,7 +186,7 @@ def _truth_row(env, pose: np.ndarray | None) -> dict:
 
 
 def _has_stages(env) -> bool:
-    from tacit_pipeline.sim.tasks import TASK_STAGES
+    from tacit_pipeline.sim.stages import TASK_STAGES
 
     return getattr(env, "task", None) in TASK_STAGES and all(
         callable(getattr(env, m, None)) for m in ("object_poses", "hand_contacts", "object_speed"))
@@ -206,7 +207,7 @@ def log_stage_columns(task: str, log: pd.DataFrame, task_config, basket_xy=None)
     """``stage_columns`` of one trial from its log rows alone (step order): the object poses (``log_objects``),
     the hand contacts ``hand_contact`` [``hand_contact_arm1``], ``tactile_now`` and ``obj_speed``; handover
     also takes the reset's ``basket_xy``."""
-    from tacit_pipeline.sim.tasks import BIMANUAL_TASKS, SINGLE_TASKS
+    from tacit_pipeline.sim.families import BIMANUAL_TASKS, SINGLE_TASKS
 
     cols = ["hand_contact"] + (["hand_contact_arm1"] if task in BIMANUAL_TASKS else [])
     cols += ["tactile_now", "obj_speed"] if task in SINGLE_TASKS else []
@@ -230,7 +231,8 @@ def stage_columns(task: str, objects: np.ndarray, task_config, contacts=None,
     step is found by bisection over prefixes (O(T log T), not a metric call per step). Ball and peg
     (``sim.tasks.stage_frames``, with ``contacts`` (T,) or (T, 1), ``tactile`` (T,) and ``speeds`` (T,)) give
     their per-step flags directly."""
-    from tacit_pipeline.sim.tasks import SINGLE_TASKS, stage_frames, stage_metrics
+    from tacit_pipeline.sim.families import SINGLE_TASKS
+    from tacit_pipeline.sim.stages import stage_frames, stage_metrics
 
     if task in SINGLE_TASKS:
         flags = stage_frames(task, objects, task_config, contacts=contacts, tactile=tactile, speeds=speeds)

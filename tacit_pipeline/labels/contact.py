@@ -17,6 +17,7 @@ import numpy as np
 from scipy import ndimage
 
 from tacit_pipeline.common.protocol import PROTOCOL
+from tacit_pipeline.common.tasks import is_task, task_spec
 
 
 @dataclass(frozen=True)
@@ -32,7 +33,7 @@ class ContactConfig:
 class EventConfig:
     """Event-detection rules (paper §III-A, Eq. 1; SPEC §3)."""
 
-    theta_on: float = 5  # cells: 5 robot-like data, 20 paper simulation
+    theta_on: float = 5  # cells: 5 robot-like data; the paper's simulation tasks take 20 (task_event_config)
     theta_off: float | None = None  # None means theta_on / 2
     n_on: int = 3  # consecutive on-frames to open
     n_off: int = 3  # consecutive off-frames to close
@@ -45,33 +46,13 @@ class EventConfig:
         return self.theta_on / 2 if self.theta_off is None else self.theta_off
 
 
-# Per-task θ_on defaults (issue 9 item 2; Paper §III-A: "θ_on 5 cells on the robot and 20 in simulation to
-# reflect their different contact-patch scales"). Tasks not listed use EventConfig.theta_on (robot-like 5),
-# as ball and peg do. Why fruit and cube take the paper's simulation value 20:
-#   * θ_on counts cells, so what it means physically is cells x cell area. Our simulated pads are the paper's
-#     calibrated 20 x 15 grid over the 9DTact's 28 x 21 mm gel (TactileConfig): 300 cells of 1.4 x 1.4 mm =
-#     1.96 mm^2, the same grid the paper's detector counts on. So a cell count carries over unscaled:
-#     θ_on = 20 is 39 mm^2, 6.7 % of the pad, on our pads as on the paper's sensor (5 cells: 9.8 mm^2, 1.7 %).
-#   * The paper raises θ_on in simulation because its synthetic contact patches are larger than the robot's.
-#     Our gel model gives the two-object tasks the larger patches too: the median selected-finger patch over the
-#     contact frames is 56 cells on fruit and 46 on cube (10 demonstrations each; flat cube faces can cover the
-#     whole pad), against 28 on the ball and 15 on the peg (one demonstration each). 20 sits below the fruit and cube
-#     patches (an opening needs a real grip, not a brushing fingertip), while it would sit at or above the
-#     ball's and peg's, which therefore keep the robot-like 5 (their labels and tests are unchanged).
-PAPER_SIM_THETA_ON = 20.0  # cells, Paper §III-A (simulation)
-#   * peg_grid is the paper's simulated peg task, so it takes the paper's 20 although its settled in-hand patch is
-#     the peg's (median 15 cells over the contact frames of 10 demonstrations): its events open on the close's
-#     squeeze peak (about 30 cells); measured coverage and onset accuracy in the README's simulation-task section.
-#   * handover (Paper §IV "Simulation", the bimanual task) is a paper simulation task: its 20 for both hands.
-# the paper's simulation tasks (fruit, cube, peg_grid, handover) take the paper's simulation value
-TASK_THETA_ON: dict[str, float] = {t: PAPER_SIM_THETA_ON for t in ("fruit", "cube", "peg_grid", "handover")}
-
-
 def task_event_config(task: str, base: EventConfig | None = None) -> EventConfig:
-    """``base`` (default ``EventConfig()``) with the task's θ_on default from ``TASK_THETA_ON``;
-    unlisted tasks (ball, peg, recorded data) keep ``base`` unchanged."""
+    """``base`` (default ``EventConfig()``) with the task's θ_on from the task registry (``TaskSpec.theta_on``:
+    the paper's simulation value ``PAPER_SIM_THETA_ON`` for fruit, cube, peg_grid and handover, Paper §III-A);
+    a task whose spec sets none (ball, peg) or that is not registered (recorded data) keeps ``base``."""
     base = EventConfig() if base is None else base
-    return dataclasses.replace(base, theta_on=TASK_THETA_ON[task]) if task in TASK_THETA_ON else base
+    theta_on = task_spec(task).theta_on if is_task(task) else None
+    return base if theta_on is None else dataclasses.replace(base, theta_on=theta_on)
 
 
 @dataclass(frozen=True)

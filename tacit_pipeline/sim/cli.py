@@ -19,7 +19,8 @@ from tqdm import tqdm
 from tacit_pipeline.episodes.format import write_episode
 from tacit_pipeline.sim.config import SimConfig
 from tacit_pipeline.sim.expert import generate_demo
-from tacit_pipeline.sim.tasks import PLACEMENTS, TASKS, check_task
+from tacit_pipeline.sim.families import TASKS, check_task
+from tacit_pipeline.sim.placements import PLACEMENTS
 
 
 def demo_schedule(task: str, n: int, seed: int) -> list[tuple[int, int]]:

@@ -28,8 +28,9 @@ import numpy as np
 from tacit_pipeline.episodes.format import Episode
 from tacit_pipeline.sim.config import SimConfig
 from tacit_pipeline.sim.env import SimEnv
+from tacit_pipeline.sim.families import BIMANUAL_TASKS, PAIR_TASKS, scene
 from tacit_pipeline.sim.robot import FINGERS, N_JOINTS, home_q, ik_model
-from tacit_pipeline.sim.tasks import stage_metrics
+from tacit_pipeline.sim.stages import stage_metrics
 
 PALM_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # palm +z = world -z
 
@@ -114,20 +115,21 @@ class ScriptedExpert:
 
     def __init__(self, task: str, env: SimEnv, rng: np.random.Generator, config: SimConfig):
         self.task, self.env, self.rng, self.config = task, env, rng, config
+        self.scene = scene(task)  # the scene family the script is written for (ball, or a peg)
         e = config.expert
         q = env.joint_positions()
         self.ik = PalmIK(config, q[:7])
         self.open_hand = home_q(config.robot)[7:]
-        close = e.ball_close if task == "ball" else e.peg_close
+        close = e.ball_close if self.scene == "ball" else e.peg_close
         self.closed_hand = hand_vector(close, e.thumb_scale)
         # thumb opposes index + ring; the middle closes less, so the thumb's pad carries the largest load
-        middle = e.ball_middle_close if task == "ball" else e.peg_middle_close
+        middle = e.ball_middle_close if self.scene == "ball" else e.peg_middle_close
         if middle is not None:
             m = FINGERS.index("middle")
             self.closed_hand[4 * m:4 * m + 4] = middle
         # ball: the fingers pre-curl during the descent so the tips stay off the table and the
         # close ramp starts just short of the ball (a settled grasp, no scoop)
-        self.preshape_hand = hand_vector(e.ball_preshape, e.thumb_scale) if task == "ball" else None
+        self.preshape_hand = hand_vector(e.ball_preshape, e.thumb_scale) if self.scene == "ball" else None
         self.release_hand = release_vector(self.open_hand, e.release_mcp, e.release_spread)
         self.palm_start = env.palm_pose()[:3, 3].copy()
         self.phases = self._plan(env.object_position())
@@ -156,7 +158,7 @@ class ScriptedExpert:
         e, tc = self.config.expert, self.config.task
         grasp_xy = obj[:2] + self.rng.uniform(-e.pose_jitter, e.pose_jitter, size=2)
         yaw = self.rng.uniform(-e.yaw_jitter, e.yaw_jitter)
-        if self.task == "ball":
+        if self.scene == "ball":
             grasp_z = obj[2] + e.ball_grasp_height
             # the palm sits toward the thumb so thumb and index / ring reach the ball together
             grasp_xy = grasp_xy + (yaw_rotation(yaw) @ PALM_DOWN @ np.array([0.0, -e.ball_grasp_offset, 0.0]))[:2]
@@ -170,12 +172,12 @@ class ScriptedExpert:
             Phase("approach", self._dur(e.approach_time), pre, self._via(self.palm_start, pre, e.approach_arc),
                   yaw_end=yaw),
             Phase("pregrasp", self._dur(e.pregrasp_time), grasp, hand_end=self.preshape_hand),
-            Phase("close", self._dur(e.ball_close_time if self.task == "ball" else e.close_time),
+            Phase("close", self._dur(e.ball_close_time if self.scene == "ball" else e.close_time),
                   hand_end=self.closed_hand),
             Phase("settle", e.settle_time),
             Phase("lift", self._dur(e.lift_time), lift),
         ]
-        if self.task == "ball":
+        if self.scene == "ball":
             over = np.array([goal_xy[0], goal_xy[1], e.basket_release_height])
             phases += [
                 Phase("transport", self._dur(e.transport_time), over, self._via(lift, over, e.transport_arc),
@@ -249,11 +251,10 @@ def make_expert(task: str, env: SimEnv, rng: np.random.Generator, config: SimCon
     """The task's scripted expert: one pick (ball, peg, peg_grid: the peg expert aimed at the moved
     hole), two (fruit, cube: ``pick_place.PairExpert``) or the two-arm handover
     (``handover.HandoverExpert``)."""
-    from tacit_pipeline.sim.pick_place import PairExpert  # it builds on this module's expert
-    from tacit_pipeline.sim.tasks import BIMANUAL_TASKS, PAIR_TASKS
+    from tacit_pipeline.sim.pick_place import PairExpert  # it builds on this module's expert (a cycle at import)
 
     if task in BIMANUAL_TASKS:
-        from tacit_pipeline.sim.handover import HandoverExpert
+        from tacit_pipeline.sim.handover import HandoverExpert  # it builds on this module's expert (a cycle)
 
         return HandoverExpert(task, env, rng, config)
 
@@ -271,7 +272,7 @@ def generate_demo(task: str, placement, seed: int, config: SimConfig | None = No
     30 s cap); ``attrs["success"]`` is the env's latched success criterion. Handover records
     ``arms = 2`` (46-D state / action, 8 fingertip and 2 palm poses, 6 tactile streams) and, in
     its attributes, the basket xy, whether the transfer was confirmed and the stage metrics
-    (``tasks.handover_stages``, from the simulator's per-hand contacts).
+    (``stages.handover_stages``, from the simulator's per-hand contacts).
     """
     config = (config or SimConfig()).for_task(task)  # the task's control rate: the episode records its fps
     env = SimEnv(task, config)

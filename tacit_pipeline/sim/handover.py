@@ -20,6 +20,7 @@ import numpy as np
 from tacit_pipeline.sim.config import SimConfig
 from tacit_pipeline.sim.env import SimEnv
 from tacit_pipeline.sim.expert import PALM_DOWN, PalmIK, bezier, hand_vector, min_jerk, release_vector, yaw_rotation
+from tacit_pipeline.sim.families import BIMANUAL_TASKS
 from tacit_pipeline.sim.robot import FINGERS, N_JOINTS, home_q
 
 
@@ -34,8 +35,8 @@ class HandoverExpert:
     """Two-arm scripted controller; ``act()`` -> 46-D action (arm 0's 23, then arm 1's)."""
 
     def __init__(self, task: str, env: SimEnv, rng: np.random.Generator, config: SimConfig):
-        if task != "handover":
-            raise ValueError(f"sim {task}: field task: the handover expert runs 'handover'")
+        if task not in BIMANUAL_TASKS:
+            raise ValueError(f"sim {task}: field task: the handover expert runs {BIMANUAL_TASKS}")
         self.task, self.env, self.rng, self.config = task, env, rng, config
         e, tc = config.expert, config.task
         q = env.joint_positions()

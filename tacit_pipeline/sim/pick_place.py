@@ -22,8 +22,10 @@ import numpy as np
 from tacit_pipeline.sim.config import SimConfig
 from tacit_pipeline.sim.env import SimEnv
 from tacit_pipeline.sim.expert import PALM_DOWN, Phase, ScriptedExpert, hand_vector, yaw_rotation
+from tacit_pipeline.sim.families import PAIR_TASKS
+from tacit_pipeline.sim.placements import rest_heights
 from tacit_pipeline.sim.robot import FINGERS
-from tacit_pipeline.sim.tasks import PAIR_TASKS, rest_heights, target_xy
+from tacit_pipeline.sim.rules import target_xy
 
 
 class PairExpert(ScriptedExpert):
@@ -47,7 +49,7 @@ class PairExpert(ScriptedExpert):
     def _closed(self, k: int) -> np.ndarray:
         """16-D closed hand for object ``k``: every finger at the object's close pose, the middle lighter."""
         e = self.config.expert
-        if self.task == "fruit":
+        if self.scene == "fruit":
             close, middle = ((e.ball_close, e.ball_middle_close) if k == 0 else (e.lime_close, e.lime_middle_close))
         else:
             close, middle = e.cube_close, e.cube_middle_close
@@ -59,15 +61,15 @@ class PairExpert(ScriptedExpert):
     def _preshape(self, k: int) -> np.ndarray:
         """16-D hand the fingers pre-curl to during the descent onto object ``k``."""
         e = self.config.expert
-        return hand_vector(e.lime_preshape if (self.task, k) == ("fruit", 1) else e.ball_preshape, e.thumb_scale)
+        return hand_vector(e.lime_preshape if (self.scene, k) == ("fruit", 1) else e.ball_preshape, e.thumb_scale)
 
     def _grasp_height(self, k: int) -> float:
         e = self.config.expert
-        return e.fruit_grasp_heights[k] if self.task == "fruit" else e.cube_grasp_height
+        return e.fruit_grasp_heights[k] if self.scene == "fruit" else e.cube_grasp_height
 
     def _grasp_offset(self, k: int) -> float:
         e = self.config.expert
-        return e.fruit_grasp_offsets[k] if self.task == "fruit" else e.cube_grasp_offset
+        return e.fruit_grasp_offsets[k] if self.scene == "fruit" else e.cube_grasp_offset
 
     def _sdur(self, nominal: float) -> float:
         """A moving phase's duration: nominal x ``pair_time_scale``, with the seeded speed jitter."""
@@ -98,14 +100,14 @@ class PairExpert(ScriptedExpert):
             Phase(f"settle{k + 1}", e.settle_time),
             Phase(f"lift{k + 1}", self._sdur(e.lift_time), lift),
         ]
-        if self.task == "fruit":
-            spot = target_xy("fruit", tc) + np.asarray(e.fruit_release_offsets[k], float)
+        if self.scene == "fruit":
+            spot = target_xy(self.task, tc) + np.asarray(e.fruit_release_offsets[k], float)
             over = np.array([spot[0], spot[1], e.basket_release_height])
             phases += [Phase(f"transport{k + 1}", self._sdur(e.transport_time), over,
                              self._via(lift, over, e.transport_arc), yaw_end=0.0)]
         else:
             # palm targets for the carried cube's bottom centre: over, then onto the tower top
-            below = (np.append(target_xy("cube", tc), 2 * tc.cube_base_half) if k == 0
+            below = (np.append(target_xy(self.task, tc), 2 * tc.cube_base_half) if k == 0
                      else poses[0, :3] + np.array([0.0, 0.0, tc.cube_half]))
             over = below + np.array([0.0, 0.0, e.cube_over_height])
             place = below + np.array([0.0, 0.0, e.cube_place_height])

@@ -24,6 +24,7 @@ import numpy as np
 
 from tacit_pipeline.episodes.format import Episode
 from tacit_pipeline.sim.config import SimConfig
+from tacit_pipeline.sim.placements import placement_xy
 
 # what a replay reads of a stored episode (no images: they do not enter the comparison)
 REPLAY_ARRAYS = {"time", "robot/state", "robot/action", "robot/palm_pose", "truth/objects"}
@@ -87,8 +88,6 @@ def reset_target(ep: Episode, xy=None):
     index, or the explicit ``xy`` of a held-out placement (recorded as placement -1), in the
     task's shape: (2,) for ball and peg, (2, 2) for the pair tasks and peg_grid (a ``HELDOUT`` row)."""
     if xy is not None:
-        from tacit_pipeline.sim.tasks import placement_xy
-
         return placement_xy(ep.task, np.asarray(xy, dtype=np.float64))
     if ep.placement < 0:
         raise ValueError(
