@@ -9,6 +9,7 @@ from policies.closed_loop import ClosedLoopConfig
 from policies.config import ALL_POLICY_NAMES
 from policies.learning_curve import learning_curve
 from tacit_pipeline.common.figures import figure_png
+from tacit_pipeline.common.tasks import task_spec
 from tacit_pipeline.evaluation.report import plot_learning_curves, table_learning_curves
 from tacit_pipeline.evaluation.rollout import RolloutConfig
 
@@ -16,7 +17,7 @@ from .compute import GPU_POOL, GPU_STEP_TAGS
 from .labels import observation_config, training_set_path
 from .plots import png_markdown
 from .raw import sim_config
-from .resources import TASKS, TacitSettings
+from .resources import TacitSettings
 from .training import train_config
 
 CURVE_POLICIES = dg.StaticPartitionsDefinition(list(ALL_POLICY_NAMES))
@@ -29,12 +30,12 @@ def curve_dir(settings: TacitSettings, task: str, policy: str) -> Path:
 
 def curve_rollout_config(settings: TacitSettings, task: str) -> RolloutConfig:
     """The declared trial design of each snapshot (default: every placement of the task (5 for ball and
-    peg) x 2 trials x 1 session)."""
+    peg) x 2 trials x 1 session, the first of the task's evaluation seeds)."""
     from policies.closed_loop import primary_placements
 
     base = RolloutConfig(placements=primary_placements(task))
     return dataclasses.replace(base, horizon_s=settings.eval_horizon_s,
-                               session_seeds=base.session_seeds[: settings.curve_sessions],
+                               session_seeds=task_spec(task).eval_seeds[: settings.curve_sessions],
                                trials_per_placement=settings.curve_trials_per_placement)
 
 
@@ -85,5 +86,3 @@ def curves_asset(task: str) -> dg.AssetsDefinition:
 
     return _asset
 
-
-CURVE_ASSETS = [curves_asset(t) for t in TASKS]

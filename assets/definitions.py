@@ -1,19 +1,27 @@
-"""The Dagster code location: `dagster dev -w dagster_workspace.yaml` or `-m assets.definitions`."""
+"""The Dagster code location: `dagster dev -w dagster_workspace.yaml` or `-m assets.definitions`.
+
+``build_definitions`` builds one asset group per registered task (``common.tasks``: the same assets for
+every task) and the cross-task benchmark report over the simulation-benchmark tasks; ``defs`` is it over
+the registry as imported. A task registered before building (``register_task``) is a group like the others.
+"""
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 
 import dagster as dg
 
-from .curves import CURVE_ASSETS
-from .episodes import EPISODE_ASSETS, EPISODE_SENSORS
-from .evaluation import EVAL_ASSETS
-from .export import EXPORT_ASSETS
-from .labels import LABEL_ASSETS, LABEL_CHECKS
-from .raw import RAW_ASSETS, RAW_CHECKS
+from tacit_pipeline.common.tasks import task_names, task_spec
+
+from .curves import curves_asset
+from .episodes import episode_labels_asset, new_episodes_sensor
+from .evaluation import SPLITS, benchmark_report_asset, report_asset, rollout_asset
+from .export import lerobot_export_asset
+from .labels import coverage_asset, labels_asset, labels_check, training_set_asset
+from .raw import raw_demonstrations_asset, raw_validation_check
 from .resources import TacitSettings
-from .training import TRAINING_ASSETS
-from .viewer import VIEWER_ASSETS
+from .training import policy_asset
+from .viewer import episode_view_asset
 
 EXECUTOR_ENV = "TACIT_EXECUTOR"
 EXECUTORS = ("in_process", "k8s")
@@ -27,17 +35,32 @@ def executor_for(name: str) -> dg.ExecutorDefinition:
     if name == "in_process":
         return dg.in_process_executor
     if name == "k8s":
-        from dagster_k8s import k8s_job_executor
+        from dagster_k8s import k8s_job_executor  # the optional extra k8s
 
         return k8s_job_executor
     raise ValueError(f"{EXECUTOR_ENV}={name!r}: expected one of {', '.join(EXECUTORS)}")
 
 
-defs = dg.Definitions(
-    assets=[*RAW_ASSETS, *EPISODE_ASSETS, *LABEL_ASSETS, *TRAINING_ASSETS, *EVAL_ASSETS, *CURVE_ASSETS,
-            *EXPORT_ASSETS, *VIEWER_ASSETS],
-    asset_checks=[*RAW_CHECKS, *LABEL_CHECKS],
-    sensors=EPISODE_SENSORS,
-    resources={"settings": TacitSettings()},
-    executor=executor_for(os.environ.get(EXECUTOR_ENV, "in_process")),
-)
+def task_assets(task: str) -> list[dg.AssetsDefinition]:
+    """Every asset of one task's group: raw demonstrations, per-episode labels, label store, coverage and
+    training set, the policy x seed checkpoints, primary and held-out rollouts, the report, learning curves,
+    the LeRobot export and the episode viewer."""
+    return [raw_demonstrations_asset(task), episode_labels_asset(task), labels_asset(task), coverage_asset(task),
+            training_set_asset(task), policy_asset(task), *(rollout_asset(task, n) for n in SPLITS),
+            report_asset(task), curves_asset(task), lerobot_export_asset(task), episode_view_asset(task)]
+
+
+def build_definitions(tasks: Iterable[str] | None = None) -> dg.Definitions:
+    """The code location over ``tasks`` (default: every registered task, in registry order)."""
+    tasks = task_names() if tasks is None else tuple(tasks)
+    benchmark = tuple(t for t in tasks if task_spec(t).benchmark)
+    return dg.Definitions(
+        assets=[a for t in tasks for a in task_assets(t)] + [benchmark_report_asset(benchmark)],
+        asset_checks=[c for t in tasks for c in (raw_validation_check(t), labels_check(t))],
+        sensors=[new_episodes_sensor(t) for t in tasks],
+        resources={"settings": TacitSettings()},
+        executor=executor_for(os.environ.get(EXECUTOR_ENV, "in_process")),
+    )
+
+
+defs = build_definitions()

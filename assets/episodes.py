@@ -17,6 +17,7 @@ The episode set of the task is the last raw manifest's episodes plus those the s
 registered since, sorted by name (``episode_set``).
 """
 import dataclasses
+import functools
 import warnings
 from pathlib import Path
 
@@ -24,6 +25,7 @@ import dagster as dg
 import pandas as pd
 
 from tacit_pipeline.common.integrity import store_digest
+from tacit_pipeline.common.tasks import task_spec
 from tacit_pipeline.episodes import format as fmt
 from tacit_pipeline.episodes.validate import gate_episodes
 from tacit_pipeline.labels.observation import (
@@ -39,9 +41,15 @@ from tacit_pipeline.labels.plots import plot_area_events
 from tacit_pipeline.labels.training_set import read_labels_attrs, read_labels_store, write_labels_store
 
 from .plots import figure_markdown
-from .resources import TASKS, TacitSettings
+from .resources import TacitSettings
 
-EPISODE_PARTITIONS = {t: dg.DynamicPartitionsDefinition(name=f"{t}_episodes") for t in TASKS}
+
+@functools.cache
+def episode_partitions(task: str) -> dg.DynamicPartitionsDefinition:
+    """The dynamic partitions ``<task>_episodes`` of ``task``'s episodes (one definition per task)."""
+    return dg.DynamicPartitionsDefinition(name=f"{task}_episodes")
+
+
 SENSOR_INTERVAL_S = 30  # how often the sensor lists a recorded directory
 
 
@@ -51,12 +59,11 @@ def observation_config(settings: TacitSettings, task: str) -> ObservationConfig:
     box; A1's camera-only cloud: the policy config's points for the task's arms, 1,500 or, for the two-arm
     handover, 2,400)."""
     from policies.config import policy_config
-    from tacit_pipeline.sim.tasks import BIMANUAL_TASKS
 
     cfg = ObservationConfig()
     crop = {} if settings.crop_min is None or settings.crop_max is None else \
         {"crop_min": tuple(settings.crop_min), "crop_max": tuple(settings.crop_max)}
-    n_dp3 = policy_config("a1_dp3", arms=2 if task in BIMANUAL_TASKS else 1).n_points
+    n_dp3 = policy_config("a1_dp3", arms=task_spec(task).arms).n_points
     return dataclasses.replace(cfg, events=dataclasses.replace(cfg.events, theta_on=settings.task_theta_on(task)),
                                cloud=dataclasses.replace(cfg.cloud, n_dp3=n_dp3, **crop))
 
@@ -86,7 +93,7 @@ def episode_name(path: str | Path) -> str:
 
 
 def registered_episodes(instance: dg.DagsterInstance, task: str) -> list[str]:
-    return list(instance.get_dynamic_partitions(EPISODE_PARTITIONS[task].name))
+    return list(instance.get_dynamic_partitions(episode_partitions(task).name))
 
 
 def sync_registry(instance: dg.DagsterInstance, task: str, names: list[str]) -> tuple[list[str], list[str]]:
@@ -95,7 +102,7 @@ def sync_registry(instance: dg.DagsterInstance, task: str, names: list[str]) -> 
     known = registered_episodes(instance, task)
     added = [n for n in names if n not in known]
     removed = [n for n in known if n not in set(names)]
-    part = EPISODE_PARTITIONS[task].name
+    part = episode_partitions(task).name
     if added:
         instance.add_dynamic_partitions(part, added)
     for n in removed:
@@ -145,7 +152,7 @@ def stored_labels(settings: TacitSettings, task: str, path: Path, digest: str) -
 
 
 def episode_labels_asset(task: str) -> dg.AssetsDefinition:
-    part = EPISODE_PARTITIONS[task]
+    part = episode_partitions(task)
 
     # Dagster 1.13 marks the asset decorator's backfill_policy parameter as beta and warns once per task on every
     # load of the definitions (each CLI step, each run worker); the single-run backfill is what make run relies on,
@@ -206,7 +213,7 @@ def _episode_labels_asset(task: str, part: dg.DynamicPartitionsDefinition) -> dg
 
 
 def new_episodes_sensor(task: str) -> dg.SensorDefinition:
-    part = EPISODE_PARTITIONS[task]
+    part = episode_partitions(task)
     key = dg.AssetKey([task, "episode_labels"])
 
     @dg.sensor(name=f"{task}_new_recorded_episodes", asset_selection=[key], minimum_interval_seconds=SENSOR_INTERVAL_S,
@@ -229,6 +236,3 @@ def new_episodes_sensor(task: str) -> dg.SensorDefinition:
 
     return _sensor
 
-
-EPISODE_ASSETS = [episode_labels_asset(t) for t in TASKS]
-EPISODE_SENSORS = [new_episodes_sensor(t) for t in TASKS]

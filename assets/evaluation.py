@@ -15,6 +15,7 @@ from policies.closed_loop import (
     primary_placements,
 )
 from tacit_pipeline.common.provenance import capture_provenance
+from tacit_pipeline.common.tasks import EVAL_SEEDS, task_spec
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation import trial_store as ts
 from tacit_pipeline.evaluation.report import render_report
@@ -26,7 +27,7 @@ from .compute import GPU_POOL, GPU_STEP_TAGS
 from .labels import coverage_config, labels_path, observation_config
 from .plots import png_markdown
 from .raw import sim_config
-from .resources import BENCHMARK_TASKS, TASKS, TacitSettings
+from .resources import TacitSettings
 from .training import POLICY_PARTITIONS, checkpoint_dir, partition_policy_seed
 
 SPLITS = {"rollouts": "primary", "heldout_rollouts": "heldout"}
@@ -39,10 +40,11 @@ def rollout_path(settings: TacitSettings, task: str, split: str, policy: str, se
 def rollout_config(settings: TacitSettings, task: str) -> RolloutConfig:
     """The trial design of ``task``: every primary placement of the task (5 regions; 25 joint configurations
     of fruit and cube), ``settings.eval_trials(task)`` sweeps per evaluation seed, the first ``eval_sessions``
-    of the seeds 0, 1, 42 (the held-out split replaces the placements by the task's held-out cases)."""
+    of the task's evaluation seeds (``TaskSpec.eval_seeds``: 0, 1, 42; the held-out split replaces the
+    placements by the task's held-out cases)."""
     base = RolloutConfig(placements=primary_placements(task))
     return dataclasses.replace(base, horizon_s=settings.eval_horizon_s,
-                               session_seeds=base.session_seeds[: settings.eval_sessions],
+                               session_seeds=task_spec(task).eval_seeds[: settings.eval_sessions],
                                trials_per_placement=settings.eval_trials(task))
 
 
@@ -94,16 +96,16 @@ def demo_start_metadata(context, settings: TacitSettings, task: str, checkpoint:
 
 
 def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
-    split = SPLITS[name]
+    split, spec = SPLITS[name], task_spec(task)
+    cases, seeds = spec.heldout if split == "heldout" else spec.placements, ", ".join(map(str, spec.eval_seeds))
 
     @dg.asset(key=[task, name], deps=[dg.AssetKey([task, "policy"])], group_name=task,
               partitions_def=POLICY_PARTITIONS, kinds={"parquet"}, pool=GPU_POOL, op_tags=GPU_STEP_TAGS,
               description=f"Closed-loop trials of one checkpoint in the simulator ({split} placements): every "
-                          f"{split} placement of the task (ball/peg: {'4 held-out' if split == 'heldout' else '5'} "
-                          f"cases; fruit/cube: {'16 held-out' if split == 'heldout' else '25 joint'} cases) x "
-                          "settings.eval_trials(task) sweeps x the evaluation seeds 0, 1, 42, 30 s at the "
-                          "task's rate; every log has per-step stage_* columns (docs/evaluation.md), fruit/cube "
-                          "logs add obj1_*.")
+                          f"{split} placement of the task ({cases} cases) x settings.eval_trials(task) sweeps "
+                          f"(default {spec.eval_trials}) x the evaluation seeds {seeds}, "
+                          f"30 s at the task's {spec.rate.control_hz:g} Hz; every log has per-step stage_* columns "
+                          "(docs/evaluation.md), a two-object task's logs add obj1_*.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         policy, seed = partition_policy_seed(context)
         ckpt = checkpoint_dir(settings, task, policy, seed) / "checkpoint.pt"
@@ -215,15 +217,16 @@ def report_asset(task: str) -> dg.AssetsDefinition:
 BENCHMARK_GROUP = "benchmark"
 
 
-def benchmark_report_asset(tasks: tuple[str, ...] = BENCHMARK_TASKS) -> dg.AssetsDefinition:
+def benchmark_report_asset(tasks: tuple[str, ...]) -> dg.AssetsDefinition:
     """One report over every simulation-benchmark task: Table IV with a row per task and Table V with each
     task's stage metrics, from whichever rollouts exist ('—' for the rest), and the design each run used."""
     @dg.asset(key=[BENCHMARK_GROUP, "report"], group_name=BENCHMARK_GROUP, kinds={"markdown"},
               deps=[dg.AssetKey([t, n]) for t in tasks for n in SPLITS]
               + [dg.AssetKey([t, "label_coverage"]) for t in tasks],
               description="The simulation benchmark (§IV 'Simulation'): Table IV (success per evaluation seed "
-                          "0, 1, 42, mean ± SD and pooled counts) and Table V (held-out stage metrics, TACIT minus "
-                          f"each baseline in pp) over {', '.join(tasks)}, from every per-trial summary stored under "
+                          f"{', '.join(map(str, EVAL_SEEDS))}, mean ± SD and pooled counts) and Table V (held-out "
+                          f"stage metrics, TACIT minus each baseline in pp) over {', '.join(tasks)}, from every "
+                          "per-trial summary stored under "
                           "reports_dir/<task>/trials, with the rollout design and a Sources table; missing cells "
                           "show as —.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
@@ -238,6 +241,3 @@ def benchmark_report_asset(tasks: tuple[str, ...] = BENCHMARK_TASKS) -> dg.Asset
 
     return _asset
 
-
-EVAL_ASSETS = ([rollout_asset(t, n) for t in TASKS for n in SPLITS] + [report_asset(t) for t in TASKS]
-               + [benchmark_report_asset()])

@@ -12,7 +12,7 @@ import dagster as dg
 from tacit_pipeline.export.lerobot import INFO_PATH, export_lerobot, features_markdown
 from tacit_pipeline.export.lerobot_import import import_lerobot
 
-from .resources import TASKS, TacitSettings
+from .resources import TacitSettings
 
 
 def lerobot_raw_paths(context, settings: TacitSettings, task: str) -> tuple[list[Path], str]:
@@ -48,5 +48,3 @@ def lerobot_export_asset(task: str) -> dg.AssetsDefinition:
 
     return _asset
 
-
-EXPORT_ASSETS = [lerobot_export_asset(t) for t in TASKS]

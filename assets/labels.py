@@ -34,7 +34,7 @@ from .episodes import (
 )
 from .plots import figure_markdown
 from .raw import faults_summary, read_raw_manifest
-from .resources import TASKS, TacitSettings, write_json_atomic
+from .resources import TacitSettings, write_json_atomic
 
 
 def coverage_config(settings: TacitSettings, task: str) -> CoverageConfig:
@@ -207,6 +207,3 @@ def training_set_asset(task: str) -> dg.AssetsDefinition:
 
     return _asset
 
-
-LABEL_ASSETS = [f(t) for t in TASKS for f in (labels_asset, coverage_asset, training_set_asset)]
-LABEL_CHECKS = [labels_check(t) for t in TASKS]

@@ -12,11 +12,11 @@ registered them.
 from __future__ import annotations
 
 from policies.config import POLICY_NAMES
+from tacit_pipeline.common.tasks import task_names
 
-from .resources import BENCHMARK_TASKS, DEFAULT_TASKS
 from .training import SEEDS
 
-DEFAULT_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit")  # seed 1 of A1, A2 and TACIT on ball and peg (make run)
+DEFAULT_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit")  # seed 1 of A1, A2 and TACIT on the robot-like tasks (make run)
 CURVE_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit", "tacit_oracle")  # learning curves on ball (make curves)
 SIM_POLICIES = ("a1_dp3", "a2_vt_fusion", "tacit")  # Table IV / V columns: A1, A2, TACIT, training seed 1
 PLANS = ("default", "reproduce", "curves", "sim", "study")
@@ -46,22 +46,23 @@ def stages(name: str = "default", parts=None) -> list[list[Step]]:
         return study_plan(TacitSettings(), parts, resume=False).stages
     if parts:
         raise ValueError(f"plan {name!r}: parts select steps of the study plan only, got {parts!r}")
-    if name == "sim":  # the simulation benchmark (BENCHMARK_TASKS), A1, A2, TACIT at seed 1
-        out = data_stages(BENCHMARK_TASKS)
+    benchmark, robot_like = task_names(benchmark=True), task_names(benchmark=False)  # the task registry's
+    if name == "sim":  # the simulation benchmark, A1, A2, TACIT at seed 1
+        out = data_stages(benchmark)
         out.append([(f"{t}/policy,{t}/rollouts,{t}/heldout_rollouts", f"{p}|1")
-                    for t in BENCHMARK_TASKS for p in SIM_POLICIES])
+                    for t in benchmark for p in SIM_POLICIES])
         out.append([("benchmark/report", None)])
         return out
-    out = data_stages(DEFAULT_TASKS)
+    out = data_stages(robot_like)
     if name == "default":
         # Table II's ball and peg columns, Table III's rows and the approach table of both tasks
-        out.append([(f"{t}/policy,{t}/rollouts", f"{p}|1") for t in DEFAULT_TASKS for p in DEFAULT_POLICIES])
-        out.append([(f"{t}/report", None) for t in DEFAULT_TASKS])
+        out.append([(f"{t}/policy,{t}/rollouts", f"{p}|1") for t in robot_like for p in DEFAULT_POLICIES])
+        out.append([(f"{t}/report", None) for t in robot_like])
     elif name == "curves":
         out.append([("ball/learning_curves", p) for p in CURVE_POLICIES])
         out.append([("ball/report", None)])
     elif name == "reproduce":
         out.append([(f"{t}/policy,{t}/rollouts,{t}/heldout_rollouts", f"{p}|{s}")
-                    for t in DEFAULT_TASKS for p in POLICY_NAMES for s in SEEDS])
-        out.append([(f"{t}/report", None) for t in DEFAULT_TASKS])
+                    for t in robot_like for p in POLICY_NAMES for s in SEEDS])
+        out.append([(f"{t}/report", None) for t in robot_like])
     return out

@@ -20,7 +20,7 @@ from tacit_pipeline.episodes.validate import gate_episodes
 
 from .episodes import episode_name, sync_registry
 from .plots import figure_markdown
-from .resources import TASKS, TacitSettings, write_json_atomic
+from .resources import TacitSettings, write_json_atomic
 
 
 def sim_config(settings: TacitSettings):
@@ -180,6 +180,3 @@ def raw_validation_check(task: str) -> dg.AssetChecksDefinition:
 
     return _check
 
-
-RAW_ASSETS = [raw_demonstrations_asset(t) for t in TASKS]
-RAW_CHECKS = [raw_validation_check(t) for t in TASKS]

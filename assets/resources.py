@@ -10,22 +10,9 @@ import dagster as dg
 from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.common.paths import DataLayout
 from tacit_pipeline.common.protocol import PROTOCOL
+from tacit_pipeline.common.tasks import task_spec
 from tacit_pipeline.labels.contact import task_event_config
-
-DEFAULT_TASKS = ("ball", "peg")  # the robot-like tasks of `make run` / `make reproduce` (assets/plan.py)
-# the paper's simulation benchmark (§IV "Simulation", Tables IV and V): the same assets as ball and peg, one group
-# each, plus the cross-task benchmark/report; `--plan sim` runs them. Adding a task is one entry here (it needs its
-# sim.tasks placements, success rule and, for Table V, stage metrics).
-BENCHMARK_TASKS = ("fruit", "peg_grid", "cube", "handover")  # the paper's row order of Table IV
-TASKS = DEFAULT_TASKS + BENCHMARK_TASKS  # every task the code location builds a group for
-DEFAULT_N_DEMOS = 10  # demonstrations per task unless n_demos_per_task names it (robot-like scale)
-# the paper's demonstrations per benchmark task (§IV "Simulation": two per configuration, 50 for fruit and cube,
-# 18 for the 3 x 3 peg grid, 20 for handover's 10 configurations)
-BENCHMARK_N_DEMOS = {"fruit": 50, "peg_grid": 18, "cube": 50, "handover": 20}
-DEFAULT_EVAL_TRIALS = 2  # trials per placement and evaluation seed unless eval_trials_per_task names it (paper §IV-D)
-# the paper's sweeps per evaluation seed of the benchmark (§IV "Evaluation protocol": three; with the seeds 0, 1, 42:
-# 225 primary and 144 held-out rollouts per policy for fruit and cube, 10 x 3 x 3 = 90 for handover)
-BENCHMARK_EVAL_TRIALS = {t: 3 for t in BENCHMARK_TASKS}
+from tacit_pipeline.sim.camera import CameraConfig
 
 
 def _env_int(name: str) -> int | None:
@@ -43,12 +30,13 @@ class TacitSettings(dg.ConfigurableResource):
 
     root: str = os.environ.get("TACIT_DATA_ROOT", DataLayout.root)
     # simulated demonstrations per task: n_demos (env TACIT_N_DEMOS) overrides every task; None: the task's
-    # n_demos_per_task entry, else DEFAULT_N_DEMOS (10 for ball and peg, the paper's 50 for fruit and cube)
+    # n_demos_per_task entry, else its registry default (TaskSpec.n_demos: 10 for ball and peg, the paper's 50 for
+    # fruit and cube, 18 for peg_grid, 20 for handover)
     n_demos: int | None = _env_int("TACIT_N_DEMOS")
-    n_demos_per_task: dict[str, int] = dict(BENCHMARK_N_DEMOS)
+    n_demos_per_task: dict[str, int] = {}
     sim_seed: int = 0
-    camera_width: int = int(os.environ.get("TACIT_CAMERA_WIDTH", "424"))
-    camera_height: int = int(os.environ.get("TACIT_CAMERA_HEIGHT", "240"))
+    camera_width: int = int(os.environ.get("TACIT_CAMERA_WIDTH", CameraConfig.width))  # default: the simulator's
+    camera_height: int = int(os.environ.get("TACIT_CAMERA_HEIGHT", CameraConfig.height))
     recorded_dirs: dict[str, str] = {}
     # {task: LeRobot v3 dataset dir}: imported into the raw format (layout lerobot_import_dir) instead of
     # simulating, then gated like recorded episodes; lerobot_mappings {task: mapping JSON} names its features
@@ -61,7 +49,8 @@ class TacitSettings(dg.ConfigurableResource):
     crop_min: list[float] | None = None
     crop_max: list[float] | None = None
     # θ_on (cells) of the label chain for every task; None: each task's own default
-    # (labels.contact.task_event_config: 5 for ball/peg and recorded data, 20 for fruit/cube; SPEC §3)
+    # (labels.contact.task_event_config, TaskSpec.theta_on: 5 for ball/peg and recorded data, 20 for the paper's
+    # simulation tasks; SPEC §3)
     theta_on: float | None = None
     train_max_steps: int = int(os.environ.get("TACIT_TRAIN_MAX_STEPS", "0"))  # 0: the profile's budget
     # the LR schedule's horizon in steps, every run alike (policies.config.with_budget); 0: the profile's, stretched
@@ -74,9 +63,10 @@ class TacitSettings(dg.ConfigurableResource):
     eval_workers: int = int(os.environ.get("TACIT_EVAL_WORKERS", "2"))  # parallel sessions (one core each)
     eval_sessions: int = int(os.environ.get("TACIT_EVAL_SESSIONS", "3"))  # paper: three sessions
     # sweeps: trials per placement and evaluation seed. eval_trials_per_placement (env TACIT_EVAL_TRIALS) overrides
-    # every task; None: the task's eval_trials_per_task entry (fruit/cube: the paper's 3), else DEFAULT_EVAL_TRIALS (2)
+    # every task; None: the task's eval_trials_per_task entry, else its registry default (TaskSpec.eval_trials: the
+    # paper's 3 for the benchmark tasks, 2 for ball and peg)
     eval_trials_per_placement: int | None = _env_int("TACIT_EVAL_TRIALS")
-    eval_trials_per_task: dict[str, int] = dict(BENCHMARK_EVAL_TRIALS)
+    eval_trials_per_task: dict[str, int] = {}
     # only the first N placements of each split (0: every placement); for short runs, the report states the design
     eval_max_placements: int = int(os.environ.get("TACIT_EVAL_PLACEMENTS", "0"))
     eval_horizon_s: float = float(os.environ.get("TACIT_EVAL_HORIZON_S", PROTOCOL.horizon_s))  # paper: 30 s
@@ -88,26 +78,26 @@ class TacitSettings(dg.ConfigurableResource):
     # the policies' action parameterisation, every policy alike (PolicyConfig.action_frame); "": the profile's
     action_frame: str = os.environ.get("TACIT_ACTION_FRAME", "")
     # training-only proprioception augmentation, every policy alike (TrainConfig.state_noise_std / state_dropout;
-    # issue 8): noise std in the normaliser's [-1, 1] units, and the probability of replacing a sample's state
+    # ours): noise std in the normaliser's [-1, 1] units, and the probability of replacing a sample's state
     train_state_noise_std: float = float(os.environ.get("TACIT_STATE_NOISE_STD", "0"))
     train_state_dropout: float = float(os.environ.get("TACIT_STATE_DROPOUT", "0"))
-    expert_replay: bool = True  # replay every simulated demonstration open loop in the raw asset (issue 8)
+    expert_replay: bool = True  # replay every simulated demonstration open loop in the raw asset
     # closed loop from exactly the first N simulated demonstrations' initial states (rollout asset; 0: off)
     demo_start_episodes: int = int(os.environ.get("TACIT_DEMO_START_EPISODES", "1"))
     demo_start_horizon_s: float = float(os.environ.get("TACIT_DEMO_START_HORIZON_S", "0"))  # 0: the demo's length
     # start-pose variation of simulated resets (demonstrations and evaluation alike), SimConfig.start_arm_jitter
     start_arm_jitter: float = float(os.environ.get("TACIT_START_JITTER", "0"))
-    # learning curves (issue 8): budgets of one training run, and the declared (smaller) trial design per snapshot
+    # learning curves: budgets of one training run, and the declared (smaller) trial design per snapshot
     curve_budgets: list[int] = [int(b) for b in os.environ.get("TACIT_CURVE_BUDGETS", "1000,2000,4000").split(",")]
-    curve_sessions: int = int(os.environ.get("TACIT_CURVE_SESSIONS", "1"))  # evaluation sessions (seeds 0, 1, 42)
+    curve_sessions: int = int(os.environ.get("TACIT_CURVE_SESSIONS", "1"))  # evaluation sessions (the task's seeds)
     curve_trials_per_placement: int = int(os.environ.get("TACIT_CURVE_TRIALS", "2"))
     curve_val_episodes: int = int(os.environ.get("TACIT_CURVE_VAL_EPISODES", "0"))  # demos held out of the curve run
     skip_bad_episodes: bool = False  # True: malformed episodes are skipped and listed by a failing check
 
     def demos(self, task: str) -> int:
         """Simulated demonstrations of ``task``: ``n_demos`` when set, else the task's ``n_demos_per_task``
-        entry, else ``DEFAULT_N_DEMOS``."""
-        n = self.n_demos if self.n_demos is not None else self.n_demos_per_task.get(task, DEFAULT_N_DEMOS)
+        entry, else its registry default ``TaskSpec.n_demos``."""
+        n = self.n_demos if self.n_demos is not None else self.n_demos_per_task.get(task, task_spec(task).n_demos)
         if int(n) < 1:
             raise ValueError(f"task {task}: field n_demos: expected >= 1 demonstrations, got {n}")
         return int(n)
@@ -115,7 +105,7 @@ class TacitSettings(dg.ConfigurableResource):
     def eval_trials(self, task: str) -> int:
         """Sweeps of ``task``'s rollouts (trials per placement and evaluation seed), as ``demos`` resolves."""
         n = self.eval_trials_per_placement if self.eval_trials_per_placement is not None else \
-            self.eval_trials_per_task.get(task, DEFAULT_EVAL_TRIALS)
+            self.eval_trials_per_task.get(task, task_spec(task).eval_trials)
         if int(n) < 1:
             raise ValueError(f"task {task}: field eval_trials_per_placement: expected >= 1 sweeps, got {n}")
         return int(n)

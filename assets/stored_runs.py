@@ -23,6 +23,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from tacit_pipeline.common.tasks import task_spec
 from tacit_pipeline.evaluation import trial_store as ts
 
 from .resources import TacitSettings
@@ -67,9 +68,7 @@ class StoreStatus:
 
 
 def arms(task: str) -> int:
-    from tacit_pipeline.sim.tasks import BIMANUAL_TASKS
-
-    return 2 if task in BIMANUAL_TASKS else 1
+    return task_spec(task).arms
 
 
 def planned_train_config(settings: TacitSettings):

@@ -1,6 +1,6 @@
 """`make study`: the paper's study as one plan that resumes partition by partition (docs/study.md).
 
-The study is every cell of Tables IV and V (the simulation benchmark: ``BENCHMARK_TASKS`` x the
+The study is every cell of Tables IV and V (the simulation benchmark: the registry's benchmark tasks x the
 ``sim`` plan's policies at training seed 1, primary and held-out rollouts) and of Table VI (the
 report's control policies x its training seeds on ``CONTROL_TASKS``, primary rollouts). A cell is
 one (task, policy, training seed, split); a step is one ``<task>/policy`` partition with the rollout
@@ -22,8 +22,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+from tacit_pipeline.common.tasks import task_names
+
 from .plan import SIM_POLICIES, Step, data_stages
-from .resources import BENCHMARK_TASKS, TacitSettings
+from .resources import TacitSettings
 
 CONTROL_TASKS = ("ball", "peg_grid")  # Table VI's tasks in the study: ball 30 and peg_grid 81 trials per seed
 PARTS = ("table4", "table5", "table6-seed1", "table6-seed2", "table6-seed3", "reports")
@@ -122,7 +124,7 @@ def study_cells() -> list[Cell]:
         old = cells.get(key)
         cells[key] = Cell(*key, parts=(old.parts if old else ()) + (part,))
 
-    for task in BENCHMARK_TASKS:
+    for task in task_names(benchmark=True):
         for policy in SIM_POLICIES:
             add(task, policy, SIM_SEED, "primary", "table4")
             add(task, policy, SIM_SEED, "heldout", "table5")

@@ -11,7 +11,7 @@ from policies.train import plot_loss_curve, train
 from .compute import GPU_POOL, GPU_STEP_TAGS
 from .labels import training_set_path
 from .plots import png_markdown
-from .resources import TASKS, TacitSettings
+from .resources import TacitSettings
 
 SEEDS = ("1", "2", "3")
 POLICY_PARTITIONS = dg.MultiPartitionsDefinition({
@@ -92,5 +92,3 @@ def policy_asset(task: str) -> dg.AssetsDefinition:
 
     return _asset
 
-
-TRAINING_ASSETS = [policy_asset(t) for t in TASKS]

@@ -24,7 +24,7 @@ from tacit_pipeline.labels.observation import config_from_record
 from tacit_pipeline.labels.training_set import read_labels_store, read_observation_record
 from tacit_pipeline.viz.rerun_episode import ViewConfig, write_episode_recording
 
-from .resources import TASKS, TacitSettings
+from .resources import TacitSettings
 from .training import checkpoint_dir
 
 
@@ -93,5 +93,3 @@ def episode_view_asset(task: str) -> dg.AssetsDefinition:
 
     return _asset
 
-
-VIEWER_ASSETS = [episode_view_asset(t) for t in TASKS]

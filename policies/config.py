@@ -11,6 +11,9 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from tacit_pipeline.episodes.format import SENSED, TAXEL_GRID
+from tacit_pipeline.labels.clouds import CloudConfig
+
 POLICY_NAMES = ("a1_dp3", "a2_vt_fusion", "a2_5_attention_unsupervised", "tacit", "tacit_contact")
 # Diagnostic variants (issue 8), not among the paper's five: never part of Table II-VI.
 DIAGNOSTIC_NAMES = ("tacit_oracle",)
@@ -47,9 +50,9 @@ class PolicyConfig:
     arms: int = 1
     # --- inputs (paper §IV-C, SPEC §4) ---
     joints_per_arm: int = 23  # paper: 7 arm joints + 16 LEAP hand joints
-    n_camera: int = 600  # paper: camera points of A2 / TACIT (shared by both hands)
-    n_tactile_per_arm: int = 900  # paper: 3 x 300 tactile points per hand
-    a1_points_single: int = 1500  # paper: A1 camera points, one arm
+    n_camera: int = CloudConfig.n_camera  # paper: camera points of A2 / TACIT (shared by both hands): 600
+    n_tactile_per_arm: int = len(SENSED) * TAXEL_GRID[0] * TAXEL_GRID[1]  # paper: 3 sensed tips x 300 taxels: 900
+    a1_points_single: int = CloudConfig.n_dp3  # paper: A1 camera points, one arm: 1500
     a1_points_bimanual: int = 2400  # paper: A1 camera points, handover
     cloud_key: str = "point_cloud"  # which observation cloud feeds the encoder
     point_channels: int = 6  # x, y, z, force, visual_mask, tactile_mask

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dagster as dg
 
 from assets.definitions import defs
-from assets.episodes import EPISODE_PARTITIONS
+from assets.episodes import episode_partitions
 from assets.resources import TacitSettings
 
 
@@ -26,7 +26,7 @@ def group_defs(task: str, settings: TacitSettings,
         return dg.AssetKey([task, *a])
 
     jobs = [dg.define_asset_job("raw", selection=[key("raw_demonstrations")]),
-            dg.define_asset_job("episodes", selection=[key("episode_labels")], partitions_def=EPISODE_PARTITIONS[task]),
+            dg.define_asset_job("episodes", selection=[key("episode_labels")], partitions_def=episode_partitions(task)),
             dg.define_asset_job("aggregates", selection=[key(a) for a in ("labels", "label_coverage", "training_set")]),
             dg.define_asset_job("policy", selection=[key(a) for a in policy_assets]),
             dg.define_asset_job("train", selection=[key("policy")]),

@@ -13,7 +13,8 @@ import pytest
 from assets.definitions import defs
 from assets.episodes import observation_config, registered_episodes
 from assets.plan import ALL_EPISODES, stages
-from assets.resources import BENCHMARK_TASKS, DEFAULT_TASKS, TASKS, TacitSettings
+from assets.resources import TacitSettings
+from tacit_pipeline.common.tasks import task_names
 from tacit_pipeline.labels.training_set import read_observation_record
 from tacit_pipeline.sim.tasks import BALL_STAGES, stage_metrics
 from tests.group_runs import backfill_episodes, group_defs, run_job, tiny_settings
@@ -40,8 +41,8 @@ def run(tmp_path_factory):
 def test_benchmark_tasks_are_groups_with_the_assets_of_ball():
     keys = {"/".join(k.path) for k in defs.resolve_asset_graph().get_all_asset_keys()}
     per_task = {k.split("/", 1)[1] for k in keys if k.startswith("ball/")}
-    assert set(TASKS) == set(DEFAULT_TASKS) | set(BENCHMARK_TASKS)
-    for task in BENCHMARK_TASKS:
+    assert {k.split("/", 1)[0] for k in keys} == set(task_names()) | {"benchmark"}
+    for task in task_names(benchmark=True):
         assert {f"{task}/{a}" for a in per_task} <= keys
         assert f"{task}_new_recorded_episodes" in {s.name for s in defs.sensors}
     assert "benchmark/report" in keys
@@ -60,10 +61,10 @@ def test_per_task_defaults():
 
 def test_sim_plan_trains_a1_a2_tacit_on_every_benchmark_task():
     plan = stages("sim")
-    assert plan[1] == [(f"{t}/episode_labels", ALL_EPISODES) for t in BENCHMARK_TASKS]
-    assert [p for _, p in plan[3]] == ["a1_dp3|1", "a2_vt_fusion|1", "tacit|1"] * len(BENCHMARK_TASKS)
+    assert plan[1] == [(f"{t}/episode_labels", ALL_EPISODES) for t in ("fruit", "peg_grid", "cube", "handover")]
+    assert [p for _, p in plan[3]] == ["a1_dp3|1", "a2_vt_fusion|1", "tacit|1"] * 4
     assert plan[-1] == [("benchmark/report", None)]
-    assert all(t in DEFAULT_TASKS for stage in stages("default") for sel, _ in stage for t in [sel.split("/")[0]])
+    assert all(t in ("ball", "peg") for stage in stages("default") for sel, _ in stage for t in [sel.split("/")[0]])
 
 
 @pytest.mark.slow

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 import zarr
 
-from assets.episodes import EPISODE_PARTITIONS, registered_episodes
+from assets.episodes import episode_partitions, registered_episodes
 from assets.resources import TacitSettings
 from tacit_pipeline.episodes.format import write_episode
 from tacit_pipeline.labels.training_set import read_labels_store
@@ -71,7 +71,7 @@ def incremental(tmp_path_factory):
             tick = sensor(ctx)
         assert isinstance(tick, dg.SensorResult)
         [add] = tick.dynamic_partitions_requests
-        assert add.partition_keys == ["e5"] and add.partitions_def_name == EPISODE_PARTITIONS[TASK].name
+        assert add.partition_keys == ["e5"] and add.partitions_def_name == episode_partitions(TASK).name
         [request] = tick.run_requests
         assert request.partition_key == "e5" and list(request.asset_selection) == [KEY]
         instance.add_dynamic_partitions(add.partitions_def_name, add.partition_keys)  # what the daemon applies

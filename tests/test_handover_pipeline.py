@@ -13,7 +13,8 @@ import pytest
 import zarr
 
 from assets.episodes import registered_episodes
-from assets.resources import BENCHMARK_TASKS, TacitSettings
+from assets.resources import TacitSettings
+from tacit_pipeline.common.tasks import task_names
 from tacit_pipeline.labels.training_set import read_observation_record
 from tacit_pipeline.sim.env import SimEnv
 from tests.group_runs import backfill_episodes, group_defs, run_job, tiny_settings
@@ -54,7 +55,7 @@ def run(tmp_path_factory):
 
 def test_handover_is_the_fourth_benchmark_task():
     s = TacitSettings(n_demos=None, eval_trials_per_placement=None)
-    assert BENCHMARK_TASKS == ("fruit", "peg_grid", "cube", "handover")
+    assert task_names(benchmark=True) == ("fruit", "peg_grid", "cube", "handover")
     assert (s.demos(TASK), s.eval_trials(TASK), s.task_theta_on(TASK)) == (20, 3, 20.0)
 
 

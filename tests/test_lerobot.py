@@ -18,7 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from assets.definitions import defs
-from assets.episodes import EPISODE_PARTITIONS, registered_episodes
+from assets.episodes import episode_partitions, registered_episodes
 from assets.resources import TacitSettings
 from tacit_pipeline.episodes.format import read_episode, write_episode
 from tacit_pipeline.episodes.validate import gate_episodes
@@ -287,7 +287,7 @@ def test_assets_export_then_import_through_the_raw_asset(raw, tmp_path):
     _, paths = raw
 
     def run(settings, selection, instance=None, partition_key=None):
-        part = EPISODE_PARTITIONS["ball"] if partition_key else None
+        part = episode_partitions("ball") if partition_key else None
         job = dg.define_asset_job("lerobot", selection=selection, partitions_def=part)
         d = dg.Definitions(assets=defs.assets, asset_checks=defs.asset_checks, jobs=[job],
                            resources={"settings": settings})

@@ -37,13 +37,13 @@ POOLED = {"policy", "rollouts", "heldout_rollouts", "learning_curves"}
 
 def test_training_rollout_and_curve_steps_are_in_the_gpu_pool_and_nothing_else_is():
     from assets.definitions import defs
-    from assets.resources import TASKS
+    from tacit_pipeline.common.tasks import task_names
 
     graph = defs.resolve_asset_graph()
     pools = {"/".join(k.path): graph.get(k).pools or set() for k in graph.get_all_asset_keys()}
     for key, pool in pools.items():
         assert pool == ({GPU_POOL} if key.split("/")[-1] in POOLED else set()), (key, pool)
-    assert {k for k, p in pools.items() if p} == {f"{t}/{a}" for t in TASKS for a in POOLED}
+    assert {k for k, p in pools.items() if p} == {f"{t}/{a}" for t in task_names() for a in POOLED}
 
 
 def test_default_instance_sets_no_pool_limit(tmp_path):

@@ -18,11 +18,12 @@ from assets import run_all
 from assets.commit_results import CommitRefused, ResultCommitter, commit_message
 from assets.episodes import registered_episodes
 from assets.plan import ALL_EPISODES, SIM_POLICIES
-from assets.resources import BENCHMARK_TASKS, TacitSettings
+from assets.resources import TacitSettings
 from assets.stored_runs import expected_run, store_status
 from assets.study import CONTROL_TASKS, parse_parts, rollout_cells, study_cells, study_plan
 from assets.study_estimate import MEASURED, step_estimate, wall_seconds
 from tacit_pipeline.common.protocol import PROTOCOL
+from tacit_pipeline.common.tasks import task_names
 from tacit_pipeline.evaluation import trial_store as ts
 from tacit_pipeline.evaluation.report import ReportConfig
 from tacit_pipeline.sim.tasks import HELDOUT
@@ -86,7 +87,7 @@ def test_study_cells_are_tables_iv_v_and_vi_each_once():
     cells = study_cells()
     keys = [c.key for c in cells]
     assert len(keys) == len(set(keys))
-    sim = {(t, p, 1, sp) for t in BENCHMARK_TASKS for p in SIM_POLICIES for sp in ("primary", "heldout")}
+    sim = {(t, p, 1, sp) for t in task_names(benchmark=True) for p in SIM_POLICIES for sp in ("primary", "heldout")}
     control = {(t, p, k, "primary") for t in CONTROL_TASKS for p in CONTROL_POLICIES for k in (1, 2, 3)}
     assert CONTROL_POLICIES == ReportConfig().control_policies and SIM_POLICIES == ("a1_dp3", "a2_vt_fusion", "tacit")
     assert set(keys) == sim | control

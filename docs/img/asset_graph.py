@@ -24,7 +24,9 @@ from matplotlib.patches import FancyArrowPatch, FancyBboxPatch  # noqa: E402
 from matplotlib.path import Path as MplPath  # noqa: E402
 
 from assets.definitions import defs  # noqa: E402
-from assets.resources import BENCHMARK_TASKS, TASKS  # noqa: E402
+from tacit_pipeline.common.tasks import task_names  # noqa: E402
+
+BENCHMARK_TASKS, TASKS = task_names(benchmark=True), task_names()
 
 BOX_W, BOX_H, COL_W, ROW_H = 2.5, 0.62, 3.4, 0.85
 BENCH = dg.AssetKey(["benchmark", "report"])

@@ -22,6 +22,7 @@ import mujoco
 import numpy as np
 
 from tacit_pipeline.common.protocol import PROTOCOL
+from tacit_pipeline.episodes.format import TAXEL_GRID
 
 N_GEOM_GROUPS = 6  # mj_ray's geomgroup mask length (mjNGROUP)
 
@@ -30,8 +31,8 @@ N_GEOM_GROUPS = 6  # mj_ray's geomgroup mask length (mjNGROUP)
 class TactileConfig:
     """All tactile parameters (SPEC §3 defaults)."""
 
-    rows: int = 20  # taxel rows, along the pad's x
-    cols: int = 15  # taxel columns, along the pad's y
+    rows: int = TAXEL_GRID[0]  # taxel rows, along the pad's x (the episode format's 20 x 15 grid)
+    cols: int = TAXEL_GRID[1]  # taxel columns, along the pad's y
     pad_length: float = 0.028  # gel extent along x (m)
     pad_width: float = 0.021  # gel extent along y (m)
     rest_depth: float = 0.009  # undeformed gel depth (m)
