@@ -1,1 +1,2 @@
-"""Layer 0: utilities every stage uses (atomic writes, shared figures). Imports no other layer."""
+"""Layer 0: what every stage uses (atomic writes, shared figures, protocol values, the task registry).
+Imports no other layer."""

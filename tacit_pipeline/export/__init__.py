@@ -1,2 +1,2 @@
-"""Layer 3 beside ``evaluation``: copies of our stores in the layouts other tools read (issue 10).
-Imports ``common``, ``episodes`` and ``labels``."""
+"""Layer 3 beside ``evaluation``: copies of our stores in the layouts other tools read, and the LeRobot
+importer. Imports ``common``, ``episodes`` and ``labels`` (tests/test_layers.py)."""
