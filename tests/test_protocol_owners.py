@@ -25,7 +25,18 @@ PAPER_VALUES = {
     "theta_on": ({"theta_on"}, 5),
     "median window": ({"median_window", "window"}, 5),
     "n_first": ({"onset_frames", "n_first"}, 8),
+    # the task registry's and the point clouds' values (common/tasks.py, labels/clouds.py, policies/config.py)
+    "robot control rate 20 Hz": ({"control_hz", "fps", "expected_fps"}, 20.0),
+    "simulation control rate 30 Hz": ({"control_hz", "fps", "expected_fps"}, 30.0),
+    "theta_on simulation": ({"theta_on", "PAPER_SIM_THETA_ON"}, 20),
+    "camera points": ({"n_camera"}, 600),
+    "A1 points, one arm": ({"n_dp3", "a1_points_single"}, 1500),
+    "A1 points, two arms": ({"n_dp3", "a1_points_bimanual"}, 2400),
+    "camera width": ({"width", "camera_width"}, 424),
+    "camera height": ({"height", "camera_height"}, 240),
 }
+# tuples owned once: the paper's evaluation seeds; the taxel grid (300 tactile points per finger)
+TUPLES = {"evaluation seeds": (0, 1, 42), "taxel grid": (20, 15)}
 CROP_BOX = ((0.15, -0.45, 0.012), (1.0, 0.45, 0.7))  # the simulator table workspace (world, m)
 
 
@@ -90,6 +101,13 @@ def test_the_crop_box_is_a_literal_in_one_place():
                   if isinstance(node, ast.Tuple | ast.List) and _literal(node) is not None
                   and len(node.elts) == 3 and all(_same(a, b) for a, b in zip(_literal(node), corner))]
         assert len(places) == 1, f"crop box corner {corner}: expected one owner, found {places}"
+
+
+@pytest.mark.parametrize("what", list(TUPLES))
+def test_each_tuple_is_a_literal_in_one_place(what):
+    places = [f"{path}:{node.lineno}" for path, tree in _tree() for node in ast.walk(tree)
+              if isinstance(node, ast.Tuple | ast.List) and _literal(node) == TUPLES[what]]
+    assert len(places) == 1, f"{what} {TUPLES[what]}: expected one owner, found {places}"
 
 
 def test_the_owner_scan_finds_a_second_copy(tmp_path):

@@ -6,8 +6,8 @@ per-frame array paths, so recorded demonstrations and live policy inputs are the
 arrays: the scripted expert drives this same ``step``.
 
 Action = 23 joint position targets (7 arm + 16 hand, order in ``robot.JOINT_NAMES``),
-held for ``config.substeps`` physics steps (20 Hz control for ball and peg, the task's
-``SimConfig.task_rates`` entry for fruit, cube and peg_grid: 30 Hz).
+held for ``config.substeps`` physics steps (20 Hz control for ball and peg, the task's registry
+rate for fruit, cube, peg_grid and handover: 30 Hz; ``SimConfig.for_task``).
 
 peg_grid (Paper §IV-B): ``reset`` moves the fixture's mocap body to the configuration's hole
 xy (with the peg's jitter, the pair translates together); ``receptacle_xy`` reports it and the
