@@ -19,6 +19,7 @@ from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation import trial_store as ts
 from tacit_pipeline.evaluation.report import render_report
 from tacit_pipeline.evaluation.rollout import RolloutConfig, write_parquet_atomic
+from tacit_pipeline.evaluation.slopes import tracking_slopes
 from tacit_pipeline.labels.coverage import label_coverage
 from tacit_pipeline.labels.training_set import read_labels_store
 
@@ -124,7 +125,7 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
                                   design=design, settings=record_settings, run_id=run_id,
                                   provenance=capture_provenance(exclude=(settings.reports_dir, settings.root)))
         context.log.info(f"{task}/{policy}/seed{seed} {split}: per-trial summary stored in {stored}")
-        slopes = ev.tracking_slopes(summary) if split == "primary" else pd.DataFrame()
+        slopes = tracking_slopes(summary) if split == "primary" else pd.DataFrame()
         md = {
             "trials": int(len(summary)), "reach": int(summary.reach.sum()), "success": int(summary.success.sum()),
             "moved": int(summary.moved.sum()),

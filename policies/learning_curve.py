@@ -57,8 +57,9 @@ def learning_curve(policy_name: str, training_set_path, out_dir, task: str, budg
     design); ``on_train_record`` receives the training loop's records, ``on_trial`` each
     finished trial. Returns the curve table (one row per budget, ascending).
     """
-    from tacit_pipeline.evaluation.metrics import summarise_trials, tracking_slopes
+    from tacit_pipeline.evaluation.metrics import summarise_trials
     from tacit_pipeline.evaluation.rollout import write_parquet_atomic
+    from tacit_pipeline.evaluation.slopes import tracking_slopes
 
     from .closed_loop import evaluate_checkpoint
     from .train import train

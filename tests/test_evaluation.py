@@ -7,6 +7,7 @@ import pytest
 
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation.metrics import EvalConfig
+from tacit_pipeline.evaluation.slopes import cluster_bootstrap_counts, tracking_slope, tracking_slopes
 
 FPS = 20
 
@@ -88,7 +89,7 @@ def _trials(q_of_o, per_placement=6, noise=0.004, seed=0):
 
 def test_slope_one_for_a_hand_that_follows_the_object():
     q, o, pl = _trials(lambda o: o + 0.03)
-    r = ev.tracking_slope(q, o, pl, EvalConfig(n_resamples=2000))
+    r = tracking_slope(q, o, pl, EvalConfig(n_resamples=2000))
     assert r.beta == pytest.approx(1.0, abs=0.05) and r.alpha == pytest.approx(0.03, abs=0.03)
     assert r.contains_one and not r.contains_zero and r.ci_low < r.beta < r.ci_high
     assert r.n_placements == 5 and r.n_trials == 30
@@ -96,7 +97,7 @@ def test_slope_one_for_a_hand_that_follows_the_object():
 
 def test_slope_zero_for_a_hand_that_goes_to_a_fixed_point():
     q, o, pl = _trials(lambda o: np.full_like(o, 0.52))
-    r = ev.tracking_slope(q, o, pl, EvalConfig(n_resamples=2000))
+    r = tracking_slope(q, o, pl, EvalConfig(n_resamples=2000))
     assert r.beta == pytest.approx(0.0, abs=0.05) and r.alpha == pytest.approx(0.52, abs=0.03)
     assert r.contains_zero and not r.contains_one
 
@@ -104,35 +105,35 @@ def test_slope_zero_for_a_hand_that_goes_to_a_fixed_point():
 def test_exact_fit_has_degenerate_free_point_interval_and_is_seeded():
     o = np.repeat(PLACE_X, 2)
     pl = np.repeat(np.arange(5), 2)
-    r = ev.tracking_slope(2 * o - 0.1, o, pl)
+    r = tracking_slope(2 * o - 0.1, o, pl)
     assert r.beta == pytest.approx(2.0) and r.ci_low == pytest.approx(2.0) and r.ci_high == pytest.approx(2.0)
     assert r.n_degenerate > 0  # draws of one placement only have no slope and are dropped
     q, o, pl = _trials(lambda o: o)
-    assert ev.tracking_slope(q, o, pl, EvalConfig(seed=3)) == ev.tracking_slope(q, o, pl, EvalConfig(seed=3))
+    assert tracking_slope(q, o, pl, EvalConfig(seed=3)) == tracking_slope(q, o, pl, EvalConfig(seed=3))
 
 
 def test_bootstrap_resamples_whole_placements():
-    counts = ev.cluster_bootstrap_counts(5, EvalConfig(n_resamples=500))
+    counts = cluster_bootstrap_counts(5, EvalConfig(n_resamples=500))
     assert counts.shape == (500, 5) and (counts.sum(axis=1) == 5).all()  # 5 whole placements each
     # an explicit check on a tiny design: the interval equals the percentile of slopes refit
     # on the trials of the drawn placements (all trials of a drawn placement, none split)
     cfg = EvalConfig(n_resamples=300, seed=11)
     q, o, pl = _trials(lambda o: 0.5 * o, per_placement=3, noise=0.01)
     slopes = []
-    for row in ev.cluster_bootstrap_counts(5, cfg):
+    for row in cluster_bootstrap_counts(5, cfg):
         idx = np.concatenate([np.tile(np.flatnonzero(pl == p), c) for p, c in enumerate(row)])
         if np.ptp(o[idx]) > 0:
             slopes.append(np.polyfit(o[idx], q[idx], 1)[0])
-    r = ev.tracking_slope(q, o, pl, cfg)
+    r = tracking_slope(q, o, pl, cfg)
     np.testing.assert_allclose([r.ci_low, r.ci_high], np.percentile(slopes, [2.5, 97.5]), rtol=1e-9)
 
 
 def test_duplicating_trials_does_not_shrink_the_placement_interval():
     cfg = EvalConfig(n_resamples=2000, seed=5)
     q, o, pl = _trials(lambda o: 0.7 * o, per_placement=2, noise=0.02, seed=2)
-    base = ev.tracking_slope(q, o, pl, cfg)
+    base = tracking_slope(q, o, pl, cfg)
     k = 10  # every trial repeated ten times: more rows, no new placements
-    dup = ev.tracking_slope(np.repeat(q, k), np.repeat(o, k), np.repeat(pl, k), cfg)
+    dup = tracking_slope(np.repeat(q, k), np.repeat(o, k), np.repeat(pl, k), cfg)
     assert dup.beta == pytest.approx(base.beta)
     assert (dup.ci_low, dup.ci_high) == pytest.approx((base.ci_low, base.ci_high))
 
@@ -146,9 +147,9 @@ def test_duplicating_trials_does_not_shrink_the_placement_interval():
 
 def test_slope_input_errors():
     with pytest.raises(ValueError, match="placement"):
-        ev.tracking_slope(np.ones(4), np.arange(4.0), np.zeros(4))
+        tracking_slope(np.ones(4), np.arange(4.0), np.zeros(4))
     with pytest.raises(ValueError, match="shapes"):
-        ev.tracking_slope(np.ones(4), np.arange(3.0), np.zeros(4))
+        tracking_slope(np.ones(4), np.arange(3.0), np.zeros(4))
 
 
 # ---------------------------------------------------------------- attention
@@ -225,12 +226,12 @@ def test_summarise_trials_known_values():
 def test_tracking_slopes_on_logs():
     cfg = EvalConfig(n_resamples=1000)
     log = pd.concat([make_log(policy="tacit", follow=True), make_log(policy="a2_vt_fusion", follow=False)])
-    sl = ev.tracking_slopes(log, cfg).set_index(["policy", "axis"])
+    sl = tracking_slopes(log, cfg).set_index(["policy", "axis"])
     assert sl.loc[("tacit", "x"), "beta"] == pytest.approx(1.0, abs=1e-6)
     assert sl.loc[("tacit", "y"), "contains_one"]
     assert sl.loc[("a2_vt_fusion", "x"), "beta"] == pytest.approx(0.0, abs=1e-6)
     assert sl.loc[("a2_vt_fusion", "y"), "contains_zero"] and not sl.loc[("a2_vt_fusion", "y"), "contains_one"]
-    one = ev.tracking_slopes(make_log(placements=[2]), cfg)
+    one = tracking_slopes(make_log(placements=[2]), cfg)
     assert one["beta"].isna().all()
 
 

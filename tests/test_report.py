@@ -6,7 +6,8 @@ import pandas as pd
 import pytest
 
 from tacit_pipeline.evaluation import report as rp
-from tacit_pipeline.evaluation.metrics import EvalConfig
+from tacit_pipeline.evaluation.metrics import EvalConfig, attention_error_summary
+from tacit_pipeline.evaluation.slopes import tracking_slopes
 
 CFG = rp.ReportConfig(eval=EvalConfig(n_resamples=300))
 PLACE_X = np.array([0.40, 0.45, 0.50, 0.55, 0.60])
@@ -83,7 +84,6 @@ def test_table_ii_counts_and_missing(log):
 
 def test_table_iii_slopes(log):
     s = rp._summary(log, CFG)
-    from tacit_pipeline.evaluation.metrics import tracking_slopes
     t = rp.table_slopes(tracking_slopes(s, CFG.eval), CFG)
     assert t.loc["ball x", "TACIT"] == "1.00 [1.00, 1.00]"  # the palm follows the object exactly
     assert t.loc["peg y", "A1 DP3"] == "0.00 [0.00, 0.00]"  # always the same workspace point
@@ -108,7 +108,6 @@ def test_heldout_table(log):
 
 
 def test_attention_and_approach_tables(log):
-    from tacit_pipeline.evaluation.metrics import attention_error_summary
     a = rp.table_attention(attention_error_summary(log, CFG.eval), CFG)
     assert a.loc["ball TACIT seed 1", "Peak error (mm)"] == "10.0"
     assert a.loc["ball TACIT seed 1", "Centroid error (mm)"] == "20.0"

@@ -12,7 +12,9 @@ import scipy.stats
 
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation import report as rp
+from tacit_pipeline.evaluation.failures import failure_category, last_stage
 from tacit_pipeline.evaluation.rollout import log_stage_columns
+from tacit_pipeline.evaluation.statistics import fisher_exact_p, wilson_interval
 from tacit_pipeline.sim.config import TaskConfig
 from tacit_pipeline.sim.tasks import (
     BALL_STAGES,
@@ -219,18 +221,18 @@ def test_stage_inputs_are_checked_in_one_line():
     (True, False, {"grasped": True}, None, "unstaged"),  # ... or without the contacts
 ])
 def test_failure_category(reached, success, stages, held, expected):
-    assert ev.failure_category("ball", reached, success, stages, held) == expected
+    assert failure_category("ball", reached, success, stages, held) == expected
 
 
 def test_failure_category_of_the_benchmark_tasks():
-    assert ev.failure_category("cube", True, False, {"cube1_lift_or_stack": True}, False) == "not_completed"
-    assert ev.failure_category("fruit", True, False, {"orange_lifted": False, "lime_lifted": True}, True) == \
+    assert failure_category("cube", True, False, {"cube1_lift_or_stack": True}, False) == "not_completed"
+    assert failure_category("fruit", True, False, {"orange_lifted": False, "lime_lifted": True}, True) == \
         "out_of_time_holding"
-    assert ev.failure_category("handover", True, False, {"jug_lifted": False}, False) == "not_secured"
-    assert ev.last_stage("cube", {"cube1_lift_or_stack": True, "cube1_stack": True,
-                                  "cube2_lift_or_stack": False}) == "cube1_stack"
-    assert ev.last_stage("peg", {s: False for s in STAGE_CHAINS["peg"]}) == "none"
-    assert ev.last_stage("peg", {"touched": True}) is None  # the chain's other stages not logged
+    assert failure_category("handover", True, False, {"jug_lifted": False}, False) == "not_secured"
+    assert last_stage("cube", {"cube1_lift_or_stack": True, "cube1_stack": True,
+                               "cube2_lift_or_stack": False}) == "cube1_stack"
+    assert last_stage("peg", {s: False for s in STAGE_CHAINS["peg"]}) == "none"
+    assert last_stage("peg", {"touched": True}) is None  # the chain's other stages not logged
 
 
 def test_wilson_interval_known_values():
@@ -238,18 +240,18 @@ def test_wilson_interval_known_values():
     # 30/30 -> [88.65, 100 %]
     for (k, n), (lo, hi) in {(0, 30): (0.0, 0.11351), (6, 30): (0.09505, 0.37306),
                              (30, 30): (0.88649, 1.0)}.items():
-        assert ev.wilson_interval(k, n) == pytest.approx((lo, hi), abs=5e-5)
-    assert ev.wilson_interval(6, 30, ev.EvalConfig(count_confidence=0.99))[1] > 0.37306  # the level is read
+        assert wilson_interval(k, n) == pytest.approx((lo, hi), abs=5e-5)
+    assert wilson_interval(6, 30, ev.EvalConfig(count_confidence=0.99))[1] > 0.37306  # the level is read
     with pytest.raises(ValueError, match="expected 0 <= k <= n"):
-        ev.wilson_interval(31, 30)
+        wilson_interval(31, 30)
 
 
 def test_fisher_exact_p_against_scipy():
-    p = ev.fisher_exact_p(18, 30, 8, 30)  # TACIT lifted 18/30 against A2's 8/30
+    p = fisher_exact_p(18, 30, 8, 30)  # TACIT lifted 18/30 against A2's 8/30
     assert p == pytest.approx(0.0182, abs=1e-4)
     assert p == scipy.stats.fisher_exact([[18, 12], [8, 22]]).pvalue
-    assert ev.fisher_exact_p(8, 30, 18, 30) == pytest.approx(p)  # two-sided: symmetric
-    assert ev.fisher_exact_p(0, 30, 0, 30) == 1.0
+    assert fisher_exact_p(8, 30, 18, 30) == pytest.approx(p)  # two-sided: symmetric
+    assert fisher_exact_p(0, 30, 0, 30) == 1.0
 
 
 # --------------------------------------------------------------------------- report tables
@@ -299,7 +301,7 @@ def test_stage_table_counts_intervals_and_fisher_p():
                  stage_touched=True, stage_lifted=j < k)
             for p, k in (("tacit", 18), ("a2_vt_fusion", 8)) for j in range(30)]
     t = rp.table_stages(pd.DataFrame(rows), "ball", RCFG)
-    lo, hi = ev.wilson_interval(18, 30)
+    lo, hi = wilson_interval(18, 30)
     assert t.loc["lifted", "TACIT"] == f"18/30 ({100 * lo:.0f}–{100 * hi:.0f} %)" == "18/30 (42–75 %)"
     assert t.loc["lifted", "A2 3D VT fusion"] == "8/30 (14–44 %)"  # [14.2 %, 44.5 %]
     assert t.loc["lifted", "p, TACIT vs. A2 3D VT fusion"] == "0.018"
@@ -317,7 +319,7 @@ def test_table_vi_by_seed_with_intervals_and_p():
             for j in range(30)]
     t = rp.table_controls_by_seed(pd.DataFrame(rows), RCFG)
     assert t.loc["Ball placed, seed 1", "TACIT"] == rp.count_cell(20, 30)
-    assert t.loc["Ball placed, seed 1", "p, TACIT vs. A2 3D VT fusion"] == rp.p_cell(ev.fisher_exact_p(20, 30, 3, 30))
+    assert t.loc["Ball placed, seed 1", "p, TACIT vs. A2 3D VT fusion"] == rp.p_cell(fisher_exact_p(20, 30, 3, 30))
     assert t.loc["Ball placed, seed 2", "TACIT"] == "15/30 (33–67 %)"
     assert t.loc["Ball placed, seed 2", "p, TACIT vs. A2 3D VT fusion"] == "—"  # A2 seed 2 not run
     assert t.loc["Ball reached, seed 3", "TACIT"] == "—"

@@ -1,4 +1,4 @@
-"""Closed-loop diagnostics of the paper (§IV-D, Evaluation Protocol and Metrics; SPEC §5).
+"""Closed-loop diagnostics of the paper (§IV-D, Evaluation Protocol and Metrics; SPEC §5): the per-trial metrics.
 
 Pure functions over arrays, plus thin wrappers over trial-log DataFrames (one row per
 step, schema in ``docs/INTERFACES.md``). All positions are metres in the robot base
@@ -9,14 +9,16 @@ Metrics (one function each):
 * ``reach``: palm origin within 150 mm (3-D) of the object during the first 12 s.
 * ``min_fingertip_distance``: minimum fingertip-centre to object distance over the first
   12 s and the three sensed fingertips.
-* ``failure_phase``: success / pre-arrival / post-arrival; ``failure_category`` splits post-arrival
-  failures by the stages reached (the paper's categories), ``last_stage`` names the furthest stage.
-* ``wilson_interval`` (every count's 95 % interval) and ``fisher_exact_p`` (two-sided, policy against policy).
+* ``failure_phase``: success / pre-arrival / post-arrival.
 * ``closest_approach``: palm at the minimum 3-D palm-object distance over the rollout.
-* ``tracking_slope``: q_j = β o_j + α over trials, 95 % interval by a bootstrap that
-  resamples whole placements (clusters).
 * ``attention_error``: object-to-attention-centroid and object-to-peak distances on the
   frames of the first 9 s strictly before the first tactile activation.
+
+``summarise_trials`` turns a per-step log into one row per trial (these metrics, the stages reached, and the
+failure category of ``evaluation.failures``); ``attention_error_summary`` pools the attention errors per
+checkpoint. Beside this module: ``evaluation.slopes`` (the tracking slope with its placement bootstrap),
+``evaluation.failures`` (the paper's failure categories from the stages) and ``evaluation.statistics`` (the
+Wilson interval and Fisher exact test of the counts). ``EvalConfig`` holds the parameters of all four.
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from tacit_pipeline.common.protocol import PROTOCOL
+from tacit_pipeline.evaluation.failures import failure_category, last_stage
 from tacit_pipeline.sim.config import TaskConfig
 
 AXES = ("x", "y", "z")
@@ -195,165 +198,6 @@ def attention_error(time, obj, centroid, peak, tactile_active,
     return _distance(c[keep], o[keep]), _distance(p[keep], o[keep])
 
 
-# --------------------------------------------------------------------------- counts
-
-
-def wilson_interval(k: int, n: int, config: EvalConfig = EvalConfig()) -> tuple[float, float]:
-    """Wilson score interval (ours, for every reported count) of a proportion ``k / n`` at level
-    ``count_confidence``: (c -+ h) / (1 + z^2 / n) with c = p + z^2 / 2n, h = z sqrt(p (1 - p) / n + z^2 / 4n^2),
-    z the normal quantile of (1 + level) / 2. Unlike the Wald interval it stays inside [0, 1] and is not empty
-    at 0 / n or n / n. Returns (low, high) as fractions."""
-    from scipy.stats import norm
-
-    k, n = int(k), int(n)
-    if n < 1 or not 0 <= k <= n:
-        raise ValueError(f"field 'count': expected 0 <= k <= n and n >= 1, got {k}/{n}")
-    z = float(norm.ppf(0.5 * (1.0 + config.count_confidence)))
-    p, z2 = k / n, z * z
-    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
-    half = z * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
-    return max(0.0, float(centre - half)), min(1.0, float(centre + half))
-
-
-def fisher_exact_p(k1: int, n1: int, k2: int, n2: int) -> float:
-    """Two-sided Fisher exact test (ours, policy against policy on one measure) of ``k1 / n1`` against
-    ``k2 / n2``: ``scipy.stats.fisher_exact`` on the 2 x 2 table [[k1, n1 - k1], [k2, n2 - k2]]."""
-    from scipy.stats import fisher_exact
-
-    for k, n in ((k1, n1), (k2, n2)):
-        if n < 1 or not 0 <= k <= n:
-            raise ValueError(f"field 'count': expected 0 <= k <= n and n >= 1, got {k}/{n}")
-    return float(fisher_exact([[int(k1), int(n1 - k1)], [int(k2), int(n2 - k2)]], alternative="two-sided").pvalue)
-
-
-# --------------------------------------------------------------------------- failure categories
-
-# the paper's failure categories (§IV-D, §V-A: from video there; here from the stages), for a failed trial
-FAILURE_CATEGORIES = ("wrong_location", "not_secured", "not_completed", "out_of_time_holding", "unstaged")
-
-
-def last_stage(task: str, stages: dict) -> str | None:
-    """The last stage along the task's chain (``sim.tasks.STAGE_CHAINS``) a trial reached, ``"none"`` when it
-    reached none, or None when ``stages`` (name -> bool) lacks one of the chain's stages."""
-    from tacit_pipeline.sim.tasks import STAGE_CHAINS
-
-    chain = STAGE_CHAINS.get(task)
-    if chain is None or any(s not in stages for s in chain):
-        return None
-    hit = [s for s in chain if bool(stages[s])]
-    return hit[-1] if hit else "none"
-
-
-def failure_category(task: str, reached: bool, success: bool, stages: dict, held_at_end: bool | None) -> str:
-    """Failure category of one trial (Paper §IV-D/§V-A, derived from the stages; ours in detail):
-    ``"success"``; ``"wrong_location"`` (pre-arrival: the palm never within ``reach_radius`` in the reach window,
-    as ``failure_phase``); after arrival ``"not_secured"`` (no stage of ``sim.tasks.SECURED_STAGES[task]``
-    reached: the hand reached the grasp region but never secured the object), ``"out_of_time_holding"``
-    (secured, and at the trial's last frame a hand still holds an object: ``held_at_end``, the horizon ran out
-    during the grasp), ``"not_completed"`` (secured, let go, not placed / inserted); ``"unstaged"`` when the
-    trial's log lacks the stages or contacts these need (a post-arrival failure left unsplit)."""
-    from tacit_pipeline.sim.tasks import SECURED_STAGES
-
-    if success:
-        return "success"
-    if not reached:
-        return "wrong_location"
-    secured = SECURED_STAGES.get(task)
-    if secured is None or any(s not in stages for s in secured):
-        return "unstaged"
-    if not any(bool(stages[s]) for s in secured):
-        return "not_secured"
-    if held_at_end is None:
-        return "unstaged"
-    return "out_of_time_holding" if held_at_end else "not_completed"
-
-
-# --------------------------------------------------------------------------- tracking slope
-
-
-@dataclass(frozen=True)
-class SlopeResult:
-    """Tracking slope β and intercept α with a cluster-bootstrap interval (paper §IV-D)."""
-
-    beta: float
-    alpha: float
-    ci_low: float
-    ci_high: float
-    contains_zero: bool
-    contains_one: bool
-    n_trials: int = 0
-    n_placements: int = 0
-    n_degenerate: int = 0  # resamples with a single distinct placement (slope undefined)
-
-
-def _slope_from_sums(n, so, sq, soo, soq):
-    """Least-squares slope and intercept from sufficient statistics (broadcasts)."""
-    den = n * soo - so * so
-    with np.errstate(invalid="ignore", divide="ignore"):
-        beta = (n * soq - so * sq) / den
-        alpha = (sq - beta * so) / n
-    return beta, alpha, den
-
-
-def cluster_bootstrap_counts(n_clusters: int, config: EvalConfig = EvalConfig()) -> np.ndarray:
-    """Cluster bootstrap design (B, P) int: row b says how many times each of the P
-    placements enters resample b. Each resample draws P placements with replacement and
-    takes *all* trials of each drawn placement, so a resample is a multiset of whole
-    placements. Seeded by ``config.seed``."""
-    if n_clusters < 1:
-        raise ValueError(f"field 'placement': expected at least one placement, got {n_clusters}")
-    rng = np.random.default_rng(config.seed)
-    draws = rng.integers(0, n_clusters, size=(config.n_resamples, n_clusters))
-    counts = np.zeros((config.n_resamples, n_clusters), dtype=np.int64)
-    np.add.at(counts, (np.arange(config.n_resamples)[:, None], draws), 1)
-    return counts
-
-
-def tracking_slope(q, o, placement, config: EvalConfig = EvalConfig()) -> SlopeResult:
-    """Tracking slope (paper §IV-D, Eq. 5): least-squares fit q_j = β o_j + α + ε_j over
-    trials j of one horizontal axis, with a 95 % percentile interval from a bootstrap over
-    placements.
-
-    Args: ``q (J,)`` palm coordinate at closest approach, ``o (J,)`` per-placement median
-    object coordinate, ``placement (J,)`` placement label of each trial.
-
-    The bootstrap resamples the placements (the independent unit, §IV-D), each with all its
-    trials, ``n_resamples`` times (``cluster_bootstrap_counts``), refits β on each resample
-    and takes the (1-c)/2 and (1+c)/2 percentiles. ``scipy.stats.bootstrap`` resamples
-    observations of each sample independently and has no cluster option, and resamples that
-    draw a single placement have no defined slope, so this is an explicit seeded cluster
-    bootstrap; such degenerate resamples are dropped and counted in ``n_degenerate``.
-    """
-    q = np.asarray(q, dtype=np.float64)
-    o = np.asarray(o, dtype=np.float64)
-    pl = np.asarray(placement)
-    if q.ndim != 1 or q.shape != o.shape or pl.shape != q.shape:
-        raise ValueError(f"fields 'q', 'o', 'placement': expected equal (J,) shapes, got {q.shape}, {o.shape}, "
-                         f"{pl.shape}")
-    if not (np.isfinite(q).all() and np.isfinite(o).all()):
-        raise ValueError("fields 'q', 'o': expected finite values")
-    labels, inv = np.unique(pl, return_inverse=True)
-    if labels.size < 2:
-        raise ValueError(f"field 'placement': expected at least two placements for a slope, got {labels.size}")
-    beta, alpha, den = _slope_from_sums(q.size, o.sum(), q.sum(), (o * o).sum(), (o * q).sum())
-    if not den > 0:
-        raise ValueError("field 'o': expected object positions that differ between placements")
-    # per-placement sufficient statistics, then every resample as a weighted sum of them
-    stats = np.stack([np.bincount(inv, weights=w, minlength=labels.size)
-                      for w in (np.ones_like(o), o, q, o * o, o * q)], axis=1)  # (P, 5)
-    counts = cluster_bootstrap_counts(labels.size, config)
-    tot = counts @ stats  # (B, 5)
-    b, _, d = _slope_from_sums(*tot.T)
-    scale = max(float(np.ptp(o)), 1e-12) ** 2 * tot[:, 0] ** 2
-    ok = d > 1e-9 * scale
-    lo_q, hi_q = 50 * (1 - config.confidence), 50 * (1 + config.confidence)
-    lo, hi = np.percentile(b[ok], [lo_q, hi_q]) if ok.any() else (np.nan, np.nan)
-    return SlopeResult(beta=float(beta), alpha=float(alpha), ci_low=float(lo), ci_high=float(hi),
-                       contains_zero=bool(lo <= 0.0 <= hi), contains_one=bool(lo <= 1.0 <= hi),
-                       n_trials=int(q.size), n_placements=int(labels.size),
-                       n_degenerate=int((~ok).sum()))
-
-
 # --------------------------------------------------------------------------- trial logs
 
 POSITION_GROUPS = ("palm", "obj", "tip0", "tip1", "tip2")
@@ -361,6 +205,9 @@ REQUIRED = ("task", "policy", "seed", "trial", "placement", "step", "time", "tac
             *(f"{g}_{a}" for g in POSITION_GROUPS for a in AXES))
 ATTENTION_COLUMNS = tuple(f"attn_{k}_{a}" for k in ("centroid", "peak") for a in AXES)
 OPTIONAL_KEYS = ("split", "session")
+
+STAGE_PREFIX = "stage_"  # per-step stage flags of a multi-stage task's log (e.g. stage_cube1_stack)
+TIME_PREFIX = "t_"  # the summary's first-reached time of each stage (e.g. t_cube1_stack, s; NaN if never)
 
 
 def _check_columns(df: pd.DataFrame, columns, what: str = "trial log") -> None:
@@ -397,9 +244,9 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
     ``success`` is the trial-level flag of the log. ``eval_seed`` is carried when the log has it,
     and every ``stage_<name>`` column becomes a per-trial flag (reached at any step within the horizon) and a
     first-reached time ``t_<name>`` (s from the first frame, NaN if never). ``held_at_end`` (a hand still
-    holding an object at the last frame; None without contact columns), ``last_stage`` (``last_stage``: the
-    furthest stage of the task's chain reached, ``"none"``, or None without the stage columns) and
-    ``failure`` (``failure_category``) complete each row.
+    holding an object at the last frame; None without contact columns), ``last_stage`` (``failures.last_stage``:
+    the furthest stage of the task's chain reached, ``"none"``, or None without the stage columns) and
+    ``failure`` (``failures.failure_category``) complete each row.
     """
     _check_columns(df, REQUIRED)
     if df.empty:
@@ -421,10 +268,6 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
     for a in ("x", "y"):
         out[f"o_{a}"] = out.groupby(med_keys)[f"obj0_{a}"].transform("median")
     return out
-
-
-STAGE_PREFIX = "stage_"  # per-step stage flags of a multi-stage task's log (e.g. stage_cube1_stack)
-TIME_PREFIX = "t_"  # the summary's first-reached time of each stage (e.g. t_cube1_stack, s; NaN if never)
 
 
 def _summarise_one(g: pd.DataFrame, row: dict, config: EvalConfig) -> dict:
@@ -470,43 +313,13 @@ def held_at_end(g: pd.DataFrame) -> bool | None:
     """Whether a hand still holds an object at a trial's last logged frame: ``sim.tasks.grasp_frames`` there (a
     hand contact, ``hand_contact`` or ``hand_contact_arm1``, with an object's centre over ``grasp_rise`` above
     its first-frame height). None for a log without the contact columns."""
-    from tacit_pipeline.sim.tasks import grasp_frames
+    from tacit_pipeline.sim.tasks import grasp_frames  # on use: sim.tasks loads MuJoCo's scene builders (heavy)
 
     contacts = [c for c in ("hand_contact", "hand_contact_arm1") if c in g.columns and g[c].notna().all()]
     if not contacts:
         return None
     heights = g[[c for c in ("obj_z", "obj1_z") if c in g.columns]].to_numpy(dtype=np.float64)
     return bool(grasp_frames(heights, g[contacts].to_numpy(dtype=bool), TaskConfig())[-1])
-
-
-def _summary(df: pd.DataFrame, config: EvalConfig) -> pd.DataFrame:
-    return df if "q_x" in df.columns else summarise_trials(df, config)
-
-
-def tracking_slopes(trials_df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.DataFrame:
-    """Tracking slopes (paper §IV-D, Table III) per checkpoint and horizontal axis.
-
-    Accepts a per-step trial log or the output of ``summarise_trials``. Returns one row per
-    (task, [split], policy, seed, axis) with the ``SlopeResult`` fields; a checkpoint whose
-    trials cover fewer than two distinct placements gets NaN fields.
-    """
-    s = _summary(trials_df, config)
-    keys = group_keys(s)
-    rows = []
-    for key, g in s.groupby(keys, sort=True):
-        key = key if isinstance(key, tuple) else (key,)
-        for a in config.slope_axes:
-            row = dict(zip(keys, key), axis=a)
-            try:
-                res = tracking_slope(g[f"q_{a}"].to_numpy(), g[f"o_{a}"].to_numpy(),
-                                     g["placement"].to_numpy(), config)
-                row.update(vars(res))
-            except ValueError:
-                row.update(beta=np.nan, alpha=np.nan, ci_low=np.nan, ci_high=np.nan,
-                           contains_zero=False, contains_one=False, n_trials=len(g),
-                           n_placements=int(g["placement"].nunique()), n_degenerate=0)
-            rows.append(row)
-    return pd.DataFrame(rows)
 
 
 def attention_error_summary(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.DataFrame:

@@ -41,7 +41,10 @@ import pandas as pd
 from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.common.figures import figure_png, plot_attention_overlay, project_points  # noqa: F401  (re-exported)
 from tacit_pipeline.evaluation import metrics as ev
+from tacit_pipeline.evaluation.failures import FAILURE_CATEGORIES
 from tacit_pipeline.evaluation.metrics import EvalConfig
+from tacit_pipeline.evaluation.slopes import tracking_slopes
+from tacit_pipeline.evaluation.statistics import fisher_exact_p, wilson_interval
 
 MISSING = "—"
 POLICY_LABELS = {
@@ -64,7 +67,7 @@ MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",
                   "stage_placed": "placed", "stage_moved": "moved", "stage_above_hole": "above the hole",
                   "stage_inserted": "inserted", "stage_peg_moved": "peg moved", "stage_jug_lifted": "jug lifted",
                   "stage_transferred": "transferred", "stage_in_basket": "in basket"}
-# the paper's failure categories (metrics.failure_category) as the failure table heads them; "{done}" is the task's
+# the paper's failure categories (failures.failure_category) as the failure table heads them; "{done}" is the task's
 # completion verb (TASK_DONE)
 CATEGORY_LABELS = {"wrong_location": "Wrong location (pre-arrival)", "not_secured": "Reached, not secured",
                    "not_completed": "Secured, not {done}", "out_of_time_holding": "Out of time, still holding",
@@ -258,9 +261,9 @@ def table_heldout(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig(),
 
 
 def count_cell(k: int, n: int, cfg: ReportConfig = ReportConfig()) -> str:
-    """A count with its Wilson interval (``metrics.wilson_interval``, level ``eval.count_confidence``):
+    """A count with its Wilson interval (``statistics.wilson_interval``, level ``eval.count_confidence``):
     "k/n (low–high %)"."""
-    lo, hi = ev.wilson_interval(k, n, cfg.eval)
+    lo, hi = wilson_interval(k, n, cfg.eval)
     return f"{int(k)}/{int(n)} ({100 * lo:.0f}–{100 * hi:.0f} %)"
 
 
@@ -283,7 +286,7 @@ def _count_row(counts: dict[str, tuple[int, int] | None], reference: str, others
     ref = counts.get(reference)
     for b in others:
         c = counts.get(b)
-        row.append(MISSING if ref is None or c is None else p_cell(ev.fisher_exact_p(ref[0], ref[1], c[0], c[1])))
+        row.append(MISSING if ref is None or c is None else p_cell(fisher_exact_p(ref[0], ref[1], c[0], c[1])))
     return row
 
 
@@ -327,7 +330,7 @@ def table_failures(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportC
     (default primary) at seed ``primary_seed``, the trials, the successes, the failed trials by the last stage
     of the task's chain they reached (``sim.tasks.STAGE_CHAINS``, less the success stage; "none": not even the
     first) and by category
-    (``metrics.failure_category``: wrong location = pre-arrival; reached, not secured; secured, not placed /
+    (``failures.failure_category``: wrong location = pre-arrival; reached, not secured; secured, not placed /
     inserted; out of time while still holding). Trials whose logs lack the stages count under "stages not
     logged" (a column shown only when some trial needs it)."""
     from tacit_pipeline.sim.tasks import STAGE_CHAINS, SUCCESS_STAGES
@@ -337,7 +340,7 @@ def table_failures(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportC
     # a failed trial never reaches the stage that is the success rule itself (ball's placed, peg's inserted)
     chain = ["none"] + [c for c in STAGE_CHAINS.get(task, ()) if c != SUCCESS_STAGES.get(task)]
     last_cols = [f"Last: {MEASURE_LABELS.get(f'{ev.STAGE_PREFIX}{c}', c)}" for c in chain] + ["Last: not logged"]
-    cat_cols = [CATEGORY_LABELS[c].format(done=TASK_DONE.get(task, "completed")) for c in ev.FAILURE_CATEGORIES]
+    cat_cols = [CATEGORY_LABELS[c].format(done=TASK_DONE.get(task, "completed")) for c in FAILURE_CATEGORIES]
     cols = ["Trials", "Success"] + last_cols + cat_cols
     rows = []
     for p in cfg.main_policies:
@@ -349,9 +352,9 @@ def table_failures(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportC
         last = failed["last_stage"] if "last_stage" in failed else pd.Series([None] * len(failed), dtype=object)
         cats = failed["failure"] if "failure" in failed else pd.Series(["unstaged"] * len(failed), dtype=object)
         rows.append([str(len(g)), str(len(g) - len(failed))] + [str(int((last == c).sum())) for c in chain]
-                    + [str(int(last.isna().sum()))] + [str(int((cats == c).sum())) for c in ev.FAILURE_CATEGORIES])
+                    + [str(int(last.isna().sum()))] + [str(int((cats == c).sum())) for c in FAILURE_CATEGORIES])
     out = pd.DataFrame(rows, index=pd.Index([_label(p) for p in cfg.main_policies], name="Policy"), columns=cols)
-    optional = ["Last: not logged", cat_cols[ev.FAILURE_CATEGORIES.index("unstaged")]]
+    optional = ["Last: not logged", cat_cols[FAILURE_CATEGORIES.index("unstaged")]]
     return out.drop(columns=[c for c in optional if out[c].isin([MISSING, "0"]).all()])
 
 
@@ -827,7 +830,7 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         else summaries
     has_log = trials_df is not None and not trials_df.empty
     has_trials = not summary.empty
-    slopes = ev.tracking_slopes(summary, cfg.eval) if not summary.empty else pd.DataFrame(
+    slopes = tracking_slopes(summary, cfg.eval) if not summary.empty else pd.DataFrame(
         columns=["task", "policy", "seed", "axis", "beta", "ci_low", "ci_high"])
     att = ev.attention_error_summary(trials_df, cfg.eval) if has_log and all(
         c in trials_df for c in ev.ATTENTION_COLUMNS) else pd.DataFrame(
