@@ -9,7 +9,7 @@ from policies.closed_loop import ClosedLoopConfig
 from policies.config import ALL_POLICY_NAMES
 from policies.learning_curve import learning_curve
 from tacit_pipeline.common.figures import figure_png
-from tacit_pipeline.evaluation.report import plot_learning_curves, table_learning_curves
+from tacit_pipeline.evaluation.report.learning_curves import plot_learning_curves, table_learning_curves
 from tacit_pipeline.evaluation.rollout import RolloutConfig
 
 from .compute import GPU_POOL, GPU_STEP_TAGS

@@ -17,7 +17,7 @@ from policies.closed_loop import (
 from tacit_pipeline.common.provenance import capture_provenance
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation import trial_store as ts
-from tacit_pipeline.evaluation.report import render_report
+from tacit_pipeline.evaluation.report.render import render_report
 from tacit_pipeline.evaluation.rollout import RolloutConfig, write_parquet_atomic
 from tacit_pipeline.evaluation.slopes import tracking_slopes
 from tacit_pipeline.labels.coverage import label_coverage

@@ -5,11 +5,28 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tacit_pipeline.evaluation import report as rp
+from tacit_pipeline.common.figures import project_points
 from tacit_pipeline.evaluation.metrics import EvalConfig, attention_error_summary
+from tacit_pipeline.evaluation.report.config import ReportConfig
+from tacit_pipeline.evaluation.report.coverage import table_coverage
+from tacit_pipeline.evaluation.report.figures import distance_curves
+from tacit_pipeline.evaluation.report.paper_tables import (
+    seed_rates_cell,
+    sim_design_lines,
+    table_approach,
+    table_attention,
+    table_controls,
+    table_heldout,
+    table_reach_success,
+    table_sim_success,
+    table_slopes,
+)
+from tacit_pipeline.evaluation.report.render import render_report, smoke_test_notices
+from tacit_pipeline.evaluation.report.sources import mark_shadowed
+from tacit_pipeline.evaluation.report.views import _summary
 from tacit_pipeline.evaluation.slopes import tracking_slopes
 
-CFG = rp.ReportConfig(eval=EvalConfig(n_resamples=300))
+CFG = ReportConfig(eval=EvalConfig(n_resamples=300))
 PLACE_X = np.array([0.40, 0.45, 0.50, 0.55, 0.60])
 TIMES = np.arange(15.0)  # one frame per second is enough for the windows of §IV-D
 
@@ -74,7 +91,7 @@ COVERAGE = {"ball": dict(events=12, events_per_demo=1.2, retained=1187, total=39
 
 
 def test_table_ii_counts_and_missing(log):
-    t = rp.table_reach_success(rp._summary(log, CFG), CFG)
+    t = table_reach_success(_summary(log, CFG), CFG)
     assert t.loc["TACIT", "Ball reach"] == "30/30" and t.loc["TACIT", "Ball success"] == "20/30"
     assert t.loc["A2 3D VT fusion", "Ball reach"] == "4/30" and t.loc["A2 3D VT fusion", "Ball success"] == "3/30"
     assert t.loc["A1 DP3", "Ball reach"] == "—"  # A1 never ran ball
@@ -83,15 +100,15 @@ def test_table_ii_counts_and_missing(log):
 
 
 def test_table_iii_slopes(log):
-    s = rp._summary(log, CFG)
-    t = rp.table_slopes(tracking_slopes(s, CFG.eval), CFG)
+    s = _summary(log, CFG)
+    t = table_slopes(tracking_slopes(s, CFG.eval), CFG)
     assert t.loc["ball x", "TACIT"] == "1.00 [1.00, 1.00]"  # the palm follows the object exactly
     assert t.loc["peg y", "A1 DP3"] == "0.00 [0.00, 0.00]"  # always the same workspace point
     assert t.loc["ball x", "A1 DP3"] == "—"
 
 
 def test_table_vi_seed_order_and_missing(log):
-    t = rp.table_controls(rp._summary(log, CFG), CFG)
+    t = table_controls(_summary(log, CFG), CFG)
     assert t.loc["Ball reached (/30)", "A2 3D VT fusion"] == "4, 10, —"
     assert t.loc["Ball placed (/30)", "TACIT"] == "20, 15, —"
     assert t.loc["Ball placed (/30)", "A2.5"] == "—, —, —"
@@ -100,7 +117,7 @@ def test_table_vi_seed_order_and_missing(log):
 
 
 def test_heldout_table(log):
-    t = rp.table_heldout(rp._summary(log, CFG), CFG)
+    t = table_heldout(_summary(log, CFG), CFG)
     assert t.loc["Ball reached", "TACIT"] == "3/4" and t.loc["Ball reached", "A2 3D VT fusion"] == "1/4"
     assert t.loc["Ball reached", "TACIT vs. A2 3D VT fusion"] == "1 / 0"  # one case higher, one tie
     assert t.loc["Ball reached", "TACIT vs. A1 DP3"] == "—"
@@ -108,44 +125,44 @@ def test_heldout_table(log):
 
 
 def test_attention_and_approach_tables(log):
-    a = rp.table_attention(attention_error_summary(log, CFG.eval), CFG)
+    a = table_attention(attention_error_summary(log, CFG.eval), CFG)
     assert a.loc["ball TACIT seed 1", "Peak error (mm)"] == "10.0"
     assert a.loc["ball TACIT seed 1", "Centroid error (mm)"] == "20.0"
     assert a.loc["ball TACIT seed 1", "Frames"] == str(30 * 10)  # t = 0..9 s, activation at 10 s
     assert a.loc["ball TACIT seed 3", "Peak error (mm)"] == "—"
-    ap = rp.table_approach(rp._summary(log, CFG), CFG)
+    ap = table_approach(_summary(log, CFG), CFG)
     assert ap.loc["ball TACIT", "Success"] == "20" and ap.loc["ball TACIT", "Post-arrival"] == "10"
     assert ap.loc["ball A2 3D VT fusion", "Pre-arrival"] == "26"
 
 
 def test_coverage_table_and_validation():
-    t = rp.table_coverage(COVERAGE)
+    t = table_coverage(COVERAGE)
     assert t.loc["ball", "Retained frames"] == "1187/3925 (30.2 %)" and t.loc["peg", "Peak < η"] == "60"
     df = pd.DataFrame(COVERAGE).T.reset_index().rename(columns={"index": "task"})
-    assert rp.table_coverage(df).equals(t)
+    assert table_coverage(df).equals(t)
     # the label chain's own table: per task, one row per variant, its column names
     chain = pd.DataFrame({"events_total": [27, 27], "events_per_demo": [2.7, 2.7], "frames_retained": [1623, 1600],
                           "frames_total": [4591, 4591], "retained_percent": [35.35, 34.85], "demos_covered": [10, 10],
                           "demos_total": [10, 10], "low_peak_frames": [60, 0]}, index=["tacit", "tacit_contact"])
-    t2 = rp.table_coverage({"peg": chain})
+    t2 = table_coverage({"peg": chain})
     assert list(t2.index) == ["peg / tacit", "peg / tacit_contact"]
     assert t2.loc["peg / tacit_contact", "Retained frames"] == "1600/4591 (34.9 %)"
     assert t2.loc["peg / tacit", "Demos covered"] == "10/10" and t2.loc["peg / tacit", "Peak < η"] == "60"
     with pytest.raises(ValueError, match="percent"):
-        rp.table_coverage({"ball": {k: v for k, v in COVERAGE["ball"].items() if k != "percent"}})
+        table_coverage({"ball": {k: v for k, v in COVERAGE["ball"].items() if k != "percent"}})
 
 
 def test_project_points_known_pixel():
     k = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
     ext = np.eye(4)
     ext[:3, 3] = [1.0, 0.0, 0.0]  # camera 1 m along base x, looking along base z
-    uv, front = rp.project_points([[1.1, 0.2, 2.0], [1.0, 0.0, -1.0]], k, ext)
+    uv, front = project_points([[1.1, 0.2, 2.0], [1.0, 0.0, -1.0]], k, ext)
     np.testing.assert_allclose(uv[0], [55.0, 50.0])
     assert front.tolist() == [True, False]
 
 
 def test_distance_curves_mean_and_se(log):
-    c = rp.distance_curves(log, "ball", CFG)["a2_vt_fusion"]
+    c = distance_curves(log, "ball", CFG)["a2_vt_fusion"]
     d_reach, d_far = np.linalg.norm([0.03, 0.02, 0.05]), np.linalg.norm([0.4, 0.0, 0.3])
     row = c.loc[6]
     assert row["mean"] == pytest.approx((4 * d_reach + 26 * d_far) / 30)
@@ -162,7 +179,7 @@ def test_render_report_writes_everything(log, tmp_path):
     k = np.array([[80.0, 0, 40], [0, 80.0, 30], [0, 0, 1]])
     example = dict(rgb=np.zeros((60, 80, 3), np.uint8), intrinsics=k, extrinsic=ext, camera_points=pts,
                    weights=rng.dirichlet(np.ones(50)), object_position=[0.5, 0.0, 0.05], time=4.0)
-    out = rp.render_report(log, COVERAGE, tmp_path / "rep", CFG, attention_example=example)
+    out = render_report(log, COVERAGE, tmp_path / "rep", CFG, attention_example=example)
     names = {p.split("/")[-1] for p in out["files"]}
     for n in ("report.md", "table2_reach_success.csv", "table3_slopes.csv", "table6_controls.csv",
               "table_heldout.csv", "table_approach.csv", "table_attention.csv", "table_coverage.csv",
@@ -182,27 +199,27 @@ def test_render_report_writes_everything(log, tmp_path):
 
 
 def test_render_report_without_runs(tmp_path):
-    out = rp.render_report(None, None, tmp_path, CFG)
+    out = render_report(None, None, tmp_path, CFG)
     assert "| TACIT | — | — | — | — |" in out["markdown"]
     assert (tmp_path / "report.md").exists() and not any(p.endswith(".png") for p in out["files"])
 
 
 def test_smoke_test_label_only_where_no_checkpoint_has_learned(log, tmp_path):
-    notes = rp.smoke_test_notices(rp._summary(log, CFG), CFG)
+    notes = smoke_test_notices(_summary(log, CFG), CFG)
     # ball: TACIT seed 1 succeeds in 20/30 (>= 50 %); peg: TACIT 4/10 and A1 0/10, both below
     assert len(notes) == 1 and notes[0].startswith("**Smoke test (peg)**")
     assert "TACIT seed 1 4/10" in notes[0] and "A1 DP3 seed 1 0/10" in notes[0]
-    text = rp.render_report(log[log.task == "peg"], None, tmp_path, CFG)["markdown"]
+    text = render_report(log[log.task == "peg"], None, tmp_path, CFG)["markdown"]
     assert "> **Smoke test (peg)**" in text
-    assert rp.smoke_test_notices(rp._summary(log[log.task == "ball"], CFG), CFG) == []
+    assert smoke_test_notices(_summary(log[log.task == "ball"], CFG), CFG) == []
 
 
 def test_table_iv_cell_reproduces_the_papers_cells():
     """Population SD over the evaluation-seed rates: the paper's A2 cube cell (24/225) and A1
     fruit cell (11/225) come out of per-seed counts of 75."""
-    assert rp.seed_rates_cell([1, 1, 22], [75, 75, 75]) == "10.7 ± 13.2 % (24/225)"
-    assert rp.seed_rates_cell([3, 3, 5], [75, 75, 75]) == "4.9 ± 1.3 % (11/225)"
-    assert rp.seed_rates_cell([4, 4, 4], [75, 75, 75]) == "5.3 ± 0.0 % (12/225)"
+    assert seed_rates_cell([1, 1, 22], [75, 75, 75]) == "10.7 ± 13.2 % (24/225)"
+    assert seed_rates_cell([3, 3, 5], [75, 75, 75]) == "4.9 ± 1.3 % (11/225)"
+    assert seed_rates_cell([4, 4, 4], [75, 75, 75]) == "5.3 ± 0.0 % (12/225)"
 
 
 def _sim_log():
@@ -225,39 +242,39 @@ def _sim_log():
 
 
 def test_table_iv_per_seed_rates_and_missing_tasks():
-    s = rp._summary(_sim_log(), CFG)
+    s = _summary(_sim_log(), CFG)
     assert {"eval_seed", "stage_cube1_stack"} <= set(s.columns)
-    t = rp.table_sim_success(s, CFG)
+    t = table_sim_success(s, CFG)
     assert list(t.index) == ["Fruit placement", "Peg insertion", "Cube stack", "Bimanual handover"]
-    assert t.loc["Cube stack", "TACIT"] == rp.seed_rates_cell([3, 1, 2], [10, 10, 10]) == "20.0 ± 8.2 % (6/30)"
+    assert t.loc["Cube stack", "TACIT"] == seed_rates_cell([3, 1, 2], [10, 10, 10]) == "20.0 ± 8.2 % (6/30)"
     assert t.loc["Cube stack", "A1 DP3"] == "3.3 ± 4.7 % (1/30)"
     assert t.loc["Cube stack", "A2 3D VT fusion"] == "—" and t.loc["Fruit placement", "TACIT"] == "—"
-    [line] = [x for x in rp.sim_design_lines(s, CFG) if x.startswith("cube primary, TACIT")]
+    [line] = [x for x in sim_design_lines(s, CFG) if x.startswith("cube primary, TACIT")]
     assert "30 rollouts = 3 evaluation seeds (eval_seed 0, 1, 42) x 5 placements x 2 sweeps" in line
 
 
 def test_table_v_stage_counts_percentage_points_and_cases(tmp_path):
-    s = rp._summary(_sim_log(), CFG)
-    t = rp.table_heldout(s, CFG, tasks=("cube", "fruit"), measures=CFG.sim_stage_measures)
+    s = _summary(_sim_log(), CFG)
+    t = table_heldout(s, CFG, tasks=("cube", "fruit"), measures=CFG.sim_stage_measures)
     assert t.loc["Cube stack 1", "TACIT"] == "3/6" and t.loc["Cube stack 1", "A2 3D VT fusion"] == "1/6"
     assert t.loc["Cube stack 1", "TACIT − A2 3D VT fusion (pp)"] == "+33.3"
     assert t.loc["Cube stack 1", "TACIT vs. A2 3D VT fusion"] == "1 / 0"  # higher on case 1, tie on case 3
     assert t.loc["Cube lift 1 or stack", "TACIT − A2 3D VT fusion (pp)"] == "+0.0"
     assert t.loc["Cube lift 2 or stack", "TACIT"] == "—"  # a stage the log does not carry
     assert t.loc["Cube stack 1", "A1 DP3"] == "—" and t.loc["Fruit orange lifted", "TACIT"] == "—"
-    md = rp.render_report(_sim_log(), None, tmp_path, CFG)["markdown"]
+    md = render_report(_sim_log(), None, tmp_path, CFG)["markdown"]
     assert "## Table IV" in md and "## Table V" in md and "Design of these runs:" in md
 
 
 def test_mark_shadowed_marks_exactly_the_cells_of_one_task_policy_seed_split(log):
-    s = rp._summary(log, CFG)
+    s = _summary(log, CFG)
     cells = [("ball", "primary", "a2_vt_fusion", 2), ("peg", "primary", "tacit", 1), ("ball", "heldout", "tacit", 1)]
-    t6 = rp.mark_shadowed("table6_controls", rp.table_controls(s, CFG), cells, CFG)
+    t6 = mark_shadowed("table6_controls", table_controls(s, CFG), cells, CFG)
     assert t6.loc["Ball reached (/30)", "A2 3D VT fusion"] == "4, 10†, —"  # seed 2 only
     assert t6.loc["Peg moved (/10)", "TACIT"] == "8†, —, —" and t6.loc["Ball placed (/30)", "TACIT"] == "20, 15, —"
-    t2 = rp.mark_shadowed("table2_reach_success", rp.table_reach_success(s, CFG), cells, CFG)
+    t2 = mark_shadowed("table2_reach_success", table_reach_success(s, CFG), cells, CFG)
     assert t2.loc["TACIT", "Peg reach"] == "10/10†" and t2.loc["TACIT", "Ball reach"] == "30/30"
     assert t2.loc["A2 3D VT fusion", "Ball reach"] == "4/30"  # seed 2 is not Table II's seed
-    th = rp.mark_shadowed("table_heldout", rp.table_heldout(s, CFG), cells, CFG)
+    th = mark_shadowed("table_heldout", table_heldout(s, CFG), cells, CFG)
     assert th.loc["Ball reached", "TACIT"] == "3/4†" and th.loc["Ball reached", "A2 3D VT fusion"] == "1/4"
     assert th.loc["Ball reached", "TACIT vs. A2 3D VT fusion"] == "1 / 0†" and th.loc["Peg reached", "TACIT"] == "—"

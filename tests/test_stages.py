@@ -11,8 +11,16 @@ import pytest
 import scipy.stats
 
 from tacit_pipeline.evaluation import metrics as ev
-from tacit_pipeline.evaluation import report as rp
 from tacit_pipeline.evaluation.failures import failure_category, last_stage
+from tacit_pipeline.evaluation.report.config import ReportConfig
+from tacit_pipeline.evaluation.report.render import render_report
+from tacit_pipeline.evaluation.report.stage_tables import (
+    count_cell,
+    p_cell,
+    table_controls_by_seed,
+    table_failures,
+    table_stages,
+)
 from tacit_pipeline.evaluation.rollout import log_stage_columns
 from tacit_pipeline.evaluation.statistics import fisher_exact_p, wilson_interval
 from tacit_pipeline.sim.config import TaskConfig
@@ -256,7 +264,7 @@ def test_fisher_exact_p_against_scipy():
 
 # --------------------------------------------------------------------------- report tables
 
-RCFG = rp.ReportConfig(eval=ev.EvalConfig(n_resamples=200))
+RCFG = ReportConfig(eval=ev.EvalConfig(n_resamples=200))
 
 
 def summary_rows():
@@ -281,7 +289,7 @@ def summary_rows():
 
 
 def test_failure_table_counts_by_last_stage_and_category():
-    t = rp.table_failures(summary_rows(), "ball", RCFG)
+    t = table_failures(summary_rows(), "ball", RCFG)
     tacit, a2 = t.loc["TACIT"], t.loc["A2 3D VT fusion"]
     assert (tacit["Trials"], tacit["Success"], a2["Trials"], a2["Success"]) == ("6", "2", "4", "0")
     assert [tacit[f"Last: {s}"] for s in ("none", "touched", "grasped", "lifted", "over the basket",
@@ -300,7 +308,7 @@ def test_stage_table_counts_intervals_and_fisher_p():
     rows = [dict(task="ball", policy=p, seed=1, trial=j, placement=j % 5, reach=True, success=False,
                  stage_touched=True, stage_lifted=j < k)
             for p, k in (("tacit", 18), ("a2_vt_fusion", 8)) for j in range(30)]
-    t = rp.table_stages(pd.DataFrame(rows), "ball", RCFG)
+    t = table_stages(pd.DataFrame(rows), "ball", RCFG)
     lo, hi = wilson_interval(18, 30)
     assert t.loc["lifted", "TACIT"] == f"18/30 ({100 * lo:.0f}–{100 * hi:.0f} %)" == "18/30 (42–75 %)"
     assert t.loc["lifted", "A2 3D VT fusion"] == "8/30 (14–44 %)"  # [14.2 %, 44.5 %]
@@ -317,9 +325,9 @@ def test_table_vi_by_seed_with_intervals_and_p():
                  success=j < k, moved=False)
             for p, seed, r, k in (("tacit", 1, 30, 20), ("a2_vt_fusion", 1, 4, 3), ("tacit", 2, 27, 15))
             for j in range(30)]
-    t = rp.table_controls_by_seed(pd.DataFrame(rows), RCFG)
-    assert t.loc["Ball placed, seed 1", "TACIT"] == rp.count_cell(20, 30)
-    assert t.loc["Ball placed, seed 1", "p, TACIT vs. A2 3D VT fusion"] == rp.p_cell(fisher_exact_p(20, 30, 3, 30))
+    t = table_controls_by_seed(pd.DataFrame(rows), RCFG)
+    assert t.loc["Ball placed, seed 1", "TACIT"] == count_cell(20, 30)
+    assert t.loc["Ball placed, seed 1", "p, TACIT vs. A2 3D VT fusion"] == p_cell(fisher_exact_p(20, 30, 3, 30))
     assert t.loc["Ball placed, seed 2", "TACIT"] == "15/30 (33–67 %)"
     assert t.loc["Ball placed, seed 2", "p, TACIT vs. A2 3D VT fusion"] == "—"  # A2 seed 2 not run
     assert t.loc["Ball reached, seed 3", "TACIT"] == "—"
@@ -333,7 +341,7 @@ def test_report_renders_stage_and_failure_tables_from_logs(tmp_path):
             dropped.log("ball", "a2_vt_fusion", 0), dropped.log("ball", "a2_vt_fusion", 1, reached=False)]
     held = dropped.log("ball", "tacit", 3).assign(split="heldout", placement=-1)
     log = pd.concat([lg.assign(split="primary") for lg in logs] + [held], ignore_index=True)
-    out = rp.render_report(log, None, tmp_path / "rep", RCFG)
+    out = render_report(log, None, tmp_path / "rep", RCFG)
     md = out["markdown"]
     for title in ("## Stages: ball, primary", "## Failures: ball, primary", "## Stages: ball, held-out",
                   "## Failures: ball, held-out", "## Table VI by training seed"):
@@ -356,9 +364,9 @@ def test_report_of_logs_without_stage_columns_says_so(tmp_path):
     log = t.log("ball").drop(columns=[c for c in t.log("ball") if c.startswith("stage_") or c == "hand_contact"])
     s = ev.summarise_trials(log)
     assert s.iloc[0]["failure"] == "unstaged" and pd.isna(s.iloc[0]["last_stage"])
-    st = rp.table_stages(s, "ball", RCFG)
+    st = table_stages(s, "ball", RCFG)
     assert st.loc["lifted", "TACIT"] == "—" and st.loc["placed", "TACIT"].startswith("0/1 ")  # placed = success
-    f = rp.table_failures(s, "ball", RCFG)
+    f = table_failures(s, "ball", RCFG)
     assert f.loc["TACIT", "Last: not logged"] == "1" and f.loc["TACIT", "Post-arrival, stages not logged"] == "1"
 
 
@@ -414,5 +422,5 @@ def test_logs_of_several_tasks_or_versions_concatenated_never_invent_stages():
     s = ev.summarise_trials(pd.concat([new, old], ignore_index=True)).set_index("trial")
     assert s.loc[0, "stage_placed"] and s.loc[0, "last_stage"] == "placed"
     assert pd.isna(s.loc[1, "stage_touched"]) and pd.isna(s.loc[1, "last_stage"]) and pd.isna(s.loc[1, "held_at_end"])
-    t = rp.table_stages(s.reset_index(), "ball", RCFG)
+    t = table_stages(s.reset_index(), "ball", RCFG)
     assert t.loc["touched", "TACIT"].startswith("1/1 ") and t.loc["reached", "TACIT"].startswith("2/2 ")

@@ -16,7 +16,7 @@ from policies.dataset import load_training_set
 from policies.learning_curve import curve_row, history_at
 from policies.policy import VisuotactileDiffusionPolicy
 from policies.train import augment_state, lr_factor, snapshot_paths, split_episodes
-from tacit_pipeline.evaluation.report import table_learning_curves
+from tacit_pipeline.evaluation.report.learning_curves import table_learning_curves
 
 from .policy_factories import identity_stats, make_batch, tiny_policy_config, tiny_train_config, write_training_set
 

@@ -12,12 +12,15 @@ import pytest
 
 from tacit_pipeline.common import atomic
 from tacit_pipeline.common.provenance import ProvenanceConfig, capture_provenance, code_state, cpu_info
-from tacit_pipeline.evaluation import report as rp
 from tacit_pipeline.evaluation import trial_store as ts
 from tacit_pipeline.evaluation.metrics import EvalConfig, summarise_trials
+from tacit_pipeline.evaluation.report.config import ReportConfig
+from tacit_pipeline.evaluation.report.paper_tables import table_reach_success
+from tacit_pipeline.evaluation.report.render import render_report
+from tacit_pipeline.evaluation.report.sources import sources_notes
 from tests.test_report import block, trial_rows
 
-CFG = rp.ReportConfig(eval=EvalConfig(n_resamples=200))
+CFG = ReportConfig(eval=EvalConfig(n_resamples=200))
 DESIGN = {"placements": [0, 1, 2, 3, 4], "trials_per_placement": 2, "session_seeds": [0, 1, 42], "horizon_s": 30.0,
           "control_rate_hz": 20.0, "n_action_steps": 8}
 SETTINGS = {"profile": "cpu", "budget_steps": 2000, "schedule_steps": 4000, "lr_schedule": "cosine",
@@ -98,9 +101,9 @@ def test_other_settings_land_in_their_own_file_and_are_never_pooled(tmp_path):
     assert len(summaries) == 30 and set(summaries["source"]) == {f"ball/trials/{a.name}"}
     assert list(sources["used"]) == [True, False, False] and set(sources["candidates"]) == {3}
     assert set(sources.loc[~sources["used"], "shadowed_by"]) == {f"ball/trials/{a.name}"}
-    md = rp.render_report(None, None, tmp_path / "rep", CFG, summaries=summaries, sources=sources)["markdown"]
+    md = render_report(None, None, tmp_path / "rep", CFG, summaries=summaries, sources=sources)["markdown"]
     assert "| TACIT | 10/10† | 10/10† | — | — |" not in md and "30/30†" in md and "20/30†" in md
-    assert "50" not in rp.table_reach_success(summaries, CFG).to_string()
+    assert "50" not in table_reach_success(summaries, CFG).to_string()
     assert "## Sources" in md and all(p.name in md for p in (a, b, c))
     [note] = [line for line in md.splitlines() if line.startswith("- † ball primary TACIT seed 1")]
     assert f"show ball/trials/{a.name} (30 trials)" in note and f"ball/trials/{b.name} (10 trials)" in note
@@ -136,8 +139,8 @@ def test_report_from_summaries_alone_matches_the_report_from_logs(tmp_path):
     log = _log()
     _store_cells(tmp_path / "reports", log)
     summaries, sources = ts.select_sources(ts.read_store(tmp_path / "reports", ["ball", "peg"]))
-    from_logs = rp.render_report(log, None, tmp_path / "a", CFG)
-    from_store = rp.render_report(None, None, tmp_path / "b", CFG, summaries=summaries, sources=sources)
+    from_logs = render_report(log, None, tmp_path / "a", CFG)
+    from_store = render_report(None, None, tmp_path / "b", CFG, summaries=summaries, sources=sources)
     for name in ("table2_reach_success", "table6_controls", "table_heldout", "table3_slopes", "table_approach"):
         a = pd.read_csv(tmp_path / "a" / f"{name}.csv", index_col=0)
         b = pd.read_csv(tmp_path / "b" / f"{name}.csv", index_col=0)
@@ -171,7 +174,7 @@ def test_local_logs_fill_only_cells_without_a_stored_summary(tmp_path):
     assert len(summaries) == 60
     logs = ts.selected_logs(local, summaries)  # the stored run's log and the A2 log, not the shadowed one
     assert len(logs) == len(stored_log) + len(legacy_a2) and "run_id" not in logs
-    md = rp.render_report(logs, None, tmp_path / "rep", CFG, summaries=summaries, sources=sources)["markdown"]
+    md = render_report(logs, None, tmp_path / "rep", CFG, summaries=summaries, sources=sources)["markdown"]
     assert "| TACIT | 30/30† | 20/30† |" in md and "| A2 3D VT fusion | 4/30 | 3/30 |" in md
     assert "exist on this machine for: ball primary A2 3D VT fusion seed 1; ball primary TACIT seed 1" in md
 
@@ -188,7 +191,7 @@ def test_a_column_one_summary_lacks_is_missing_there_not_false(tmp_path):
     assert summaries.loc[summaries.task == "peg", "stage_touched"].isna().all()
     assert int(summaries["stage_touched"].sum()) == int(with_stage["stage_touched"].sum())
     assert sources.set_index("task").loc["peg", "lacks"] == "stage_touched"
-    assert any("lacks the column(s) stage_touched" in n for n in rp.sources_notes(sources))
+    assert any("lacks the column(s) stage_touched" in n for n in sources_notes(sources))
 
 
 @pytest.mark.parametrize("edit, field, expected", [

@@ -1,0 +1,78 @@
+"""What the report shows and what it calls things: ``ReportConfig`` (tasks, seeds, policies, measures, the
+smoke-test threshold, the metric definitions), the display labels of policies, tasks and measures, ``MISSING``
+(the mark of a policy, seed or task not run), and the label functions every table uses."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from tacit_pipeline.evaluation.metrics import EvalConfig
+
+MISSING = "—"
+POLICY_LABELS = {
+    "a1_dp3": "A1 DP3",
+    "a2_vt_fusion": "A2 3D VT fusion",
+    "a2_5_attention_unsupervised": "A2.5",
+    "tacit_contact": "TACIT-contact",
+    "tacit": "TACIT",
+    "tacit_oracle": "TACIT oracle (true object position)",
+}
+MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",
+                  "reach": "reached", "moved": "moved", "success": "success",
+                  # stage metrics of the simulation benchmark (Table V): per-trial ``stage_*`` flags of the log
+                  ("fruit", "stage_orange_lifted"): "orange lifted", ("fruit", "stage_lime_lifted"): "lime lifted",
+                  ("cube", "stage_cube1_lift_or_stack"): "lift 1 or stack", ("cube", "stage_cube1_stack"): "stack 1",
+                  ("cube", "stage_cube2_lift_or_stack"): "lift 2 or stack",
+                  # ball and peg stages (sim.tasks.BALL_STAGES, PEG_STAGES), handover's and peg_grid's
+                  "stage_touched": "touched", "stage_grasped": "grasped", "stage_lifted": "lifted",
+                  "stage_over_basket": "over the basket", "stage_released_inside": "released inside",
+                  "stage_placed": "placed", "stage_moved": "moved", "stage_above_hole": "above the hole",
+                  "stage_inserted": "inserted", "stage_peg_moved": "peg moved", "stage_jug_lifted": "jug lifted",
+                  "stage_transferred": "transferred", "stage_in_basket": "in basket"}
+TASK_NAMES = {"peg_grid": "Peg grid"}  # a task's name at the head of a table row; others: the capitalised key
+SIM_TASK_LABELS = {"fruit": "Fruit placement", "peg_grid": "Peg insertion", "cube": "Cube stack",
+                   "handover": "Bimanual handover"}
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """What the report shows (paper §IV-C/§V; our defaults where the paper is silent)."""
+
+    tasks: tuple[str, ...] = ("ball", "peg")  # shown even when absent (as "—"); others appended
+    primary_seed: int = 1  # the primary tables retain training seed 1 (paper §IV-C)
+    seeds: tuple[int, ...] = (1, 2, 3)  # Table VI order
+    main_policies: tuple[str, ...] = ("a1_dp3", "a2_vt_fusion", "tacit")
+    control_policies: tuple[str, ...] = ("a2_vt_fusion", "a2_5_attention_unsupervised", "tacit_contact", "tacit")
+    reference_policy: str = "tacit"  # held-out per-case comparison
+    control_measures: tuple[tuple[str, tuple[str, ...]], ...] = (("peg", ("moved", "success")),
+                                                                 ("ball", ("reach", "success")))
+    default_measures: tuple[str, ...] = ("reach", "success")
+    heldout_measures: tuple[str, ...] = ("reach", "moved", "success")
+    # the simulation benchmark (§IV "Simulation", Tables IV and V): its tasks in the paper's row order, the
+    # evaluation seeds whose success rates Table IV averages, and the held-out stage metrics of Table V
+    sim_tasks: tuple[str, ...] = ("fruit", "peg_grid", "cube", "handover")
+    eval_seeds: tuple[int, ...] = (0, 1, 42)
+    sim_stage_measures: tuple[tuple[str, tuple[str, ...]], ...] = (
+        ("fruit", ("stage_orange_lifted", "stage_lime_lifted")),
+        ("cube", ("stage_cube1_lift_or_stack", "stage_cube1_stack", "stage_cube2_lift_or_stack")),
+        ("peg_grid", ("moved",)),
+    )
+    primary_split: str = "primary"
+    heldout_split: str = "heldout"
+    rings_m: tuple[float, ...] = (0.150, 0.300)  # offset-figure reference rings (paper Fig. 4b)
+    dpi: int = 120
+    # below this success rate for every policy of a task, the report calls its tables a smoke test (ours:
+    # between the paper's baselines, 10-43 %, and TACIT, 67-73 %): policies that have not learned the task
+    learned_success_rate: float = 0.5
+    eval: EvalConfig = field(default_factory=EvalConfig)  # metric definitions
+
+
+def _label(policy: str) -> str:
+    return POLICY_LABELS.get(policy, policy)
+
+
+def _task_name(task: str) -> str:
+    return TASK_NAMES.get(task, task.capitalize())
+
+
+def _measure_label(task: str, measure: str) -> str:
+    return f"{_task_name(task)} {MEASURE_LABELS.get((task, measure), MEASURE_LABELS.get(measure, measure))}"
