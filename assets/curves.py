@@ -1,4 +1,4 @@
-"""Learning curves (issue 8): one training run per policy, snapshots at each budget, each evaluated closed loop."""
+"""Learning curves: one training run per policy, snapshots at each budget, each evaluated closed loop."""
 import dataclasses
 from pathlib import Path
 

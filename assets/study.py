@@ -33,8 +33,8 @@ PARTS_ENV = "TACIT_STUDY_PARTS"
 
 
 def control_design() -> tuple[tuple[str, ...], tuple[int, ...]]:
-    """Table VI's columns and training seeds, as the report renders them (``report.ReportConfig``)."""
-    from tacit_pipeline.evaluation.report import ReportConfig
+    """Table VI's columns and training seeds, as the report renders them (``report.config.ReportConfig``)."""
+    from tacit_pipeline.evaluation.report.config import ReportConfig
 
     rc = ReportConfig()
     return tuple(rc.control_policies), tuple(int(s) for s in rc.seeds)

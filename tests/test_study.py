@@ -24,7 +24,7 @@ from assets.study import CONTROL_TASKS, parse_parts, rollout_cells, study_cells,
 from assets.study_estimate import MEASURED, step_estimate, wall_seconds
 from tacit_pipeline.common.protocol import PROTOCOL
 from tacit_pipeline.evaluation import trial_store as ts
-from tacit_pipeline.evaluation.report import ReportConfig
+from tacit_pipeline.evaluation.report.config import ReportConfig
 from tacit_pipeline.sim.tasks import HELDOUT
 from tests.group_runs import backfill_episodes, group_defs, run_job, tiny_settings
 

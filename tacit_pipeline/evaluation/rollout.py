@@ -358,7 +358,7 @@ class AttentionRecorder:
     """``on_step`` hook that keeps one replanning frame for the attention-before-touch figure
     (paper Fig. 5): the first frame at or after ``at_time`` seconds with attention weights
     and no tactile activation yet. ``example`` is then a dict for
-    ``report.render_report(attention_example=...)``: ``rgb, intrinsics, extrinsic,
+    ``report.render.render_report(attention_example=...)``: ``rgb, intrinsics, extrinsic,
     camera_points (n_camera, 3), weights (n_camera,), object_position, centroid, peak, time``.
     Camera points are the first ``n_camera`` rows of ``obs["point_cloud"]`` (INTERFACES.md)."""
 

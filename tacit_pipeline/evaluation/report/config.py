@@ -43,7 +43,10 @@ class ReportConfig:
     main_policies: tuple[str, ...] = ("a1_dp3", "a2_vt_fusion", "tacit")
     control_policies: tuple[str, ...] = ("a2_vt_fusion", "a2_5_attention_unsupervised", "tacit_contact", "tacit")
     reference_policy: str = "tacit"  # held-out per-case comparison
+    # Table VI's rows per task: the paper's "Peg moved / Peg inserted" (its simulated peg is our peg_grid,
+    # 81 trials per seed; our robot-like peg shows the same measures) and "Ball reached / Ball placed"
     control_measures: tuple[tuple[str, tuple[str, ...]], ...] = (("peg", ("moved", "success")),
+                                                                 ("peg_grid", ("moved", "success")),
                                                                  ("ball", ("reach", "success")))
     default_measures: tuple[str, ...] = ("reach", "success")
     heldout_measures: tuple[str, ...] = ("reach", "moved", "success")
