@@ -6,7 +6,8 @@ import dagster as dg
 import pandas as pd
 
 from policies.config import POLICY_NAMES, TrainConfig, profile_config, with_budget
-from policies.train import plot_loss_curve, train
+from policies.plots import plot_loss_curve
+from policies.train import train
 
 from .compute import GPU_POOL, GPU_STEP_TAGS
 from .labels import training_set_path

@@ -17,7 +17,7 @@ from pathlib import Path
 import dagster as dg
 import numpy as np
 
-from policies.train import CHECKPOINT_NAME
+from policies.checkpoint import CHECKPOINT_NAME
 from policies.view import checkpoint_attention
 from tacit_pipeline.episodes import format as fmt
 from tacit_pipeline.labels.observation import config_from_record

@@ -6,8 +6,9 @@ TACIT-contact (``tacit_contact``); ``train`` fits one on a training-set zarr and
 ``load_policy`` restores it from its checkpoint.
 """
 from .config import POLICY_NAMES, PROFILES, PolicyConfig, TrainConfig, policy_config, profile_config
+from .plots import plot_loss_curve
 from .policy import VisuotactileDiffusionPolicy, make_policy
-from .train import TrainResult, load_policy, plot_loss_curve, train
+from .train import TrainResult, load_policy, train
 
 __all__ = [
     "POLICY_NAMES", "PROFILES", "PolicyConfig", "TrainConfig", "policy_config", "profile_config",

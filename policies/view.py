@@ -30,8 +30,9 @@ from tacit_pipeline.labels.observation import (
 )
 from tacit_pipeline.viz.rerun_episode import AttentionWeights, ViewConfig, write_episode_recording
 
+from .checkpoint import CHECKPOINT_FORMAT
 from .policy import VisuotactileDiffusionPolicy
-from .train import CHECKPOINT_FORMAT, load_policy
+from .train import load_policy
 
 ATTENTION_BATCH = 64  # frames per encoder forward
 

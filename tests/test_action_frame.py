@@ -8,7 +8,8 @@ import torch
 from policies.config import PolicyConfig
 from policies.dataset import BatchSampler, load_training_set, relative_chunks, window_indices
 from policies.policy import VisuotactileDiffusionPolicy
-from policies.train import load_policy, open_loop_errors, train
+from policies.train import load_policy, train
+from policies.validation import open_loop_errors
 from tests.policy_factories import identity_stats, make_batch, tiny_policy_config, tiny_train_config, write_training_set
 
 

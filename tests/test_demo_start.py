@@ -111,10 +111,10 @@ def test_trajectory_comparison_functions_with_known_answers():
 @pytest.mark.slow
 def test_demo_start_diagnostic_loads_a_checkpoint_and_runs_from_the_demo(demo, tmp_path):
     from policies import make_policy
+    from policies.checkpoint import CHECKPOINT_FORMAT
     from policies.config import to_dict
     from policies.diagnostics import demo_start_diagnostic
     from policies.normalizer import fit_stats
-    from policies.train import CHECKPOINT_FORMAT
 
     torch.manual_seed(0)
     policy = make_policy("a1_dp3", "cpu")

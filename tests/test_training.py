@@ -8,8 +8,9 @@ import pytest
 import torch
 
 from policies import load_policy, plot_loss_curve, train
+from policies.checkpoint import CHECKPOINT_NAME, RESUME_COMPATIBLE_FIELDS, CheckpointMismatch
 from policies.policy import VisuotactileDiffusionPolicy
-from policies.train import CHECKPOINT_NAME, RESUME_COMPATIBLE_FIELDS, CheckpointMismatch, ema_decay
+from policies.schedule import ema_decay
 
 from .policy_factories import identity_stats, make_batch, tiny_policy_config, tiny_train_config, write_training_set
 

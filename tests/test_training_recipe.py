@@ -11,11 +11,14 @@ import torch
 import zarr
 
 from policies import load_policy, train
+from policies.checkpoint import snapshot_paths
 from policies.config import profile_config
 from policies.dataset import load_training_set
 from policies.learning_curve import curve_row, history_at
 from policies.policy import VisuotactileDiffusionPolicy
-from policies.train import augment_state, lr_factor, snapshot_paths, split_episodes
+from policies.schedule import lr_factor
+from policies.train import augment_state
+from policies.validation import split_episodes
 from tacit_pipeline.evaluation.report import table_learning_curves
 
 from .policy_factories import identity_stats, make_batch, tiny_policy_config, tiny_train_config, write_training_set
