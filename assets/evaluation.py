@@ -5,6 +5,7 @@ from pathlib import Path
 import dagster as dg
 import pandas as pd
 
+from policies.checkpoint import CHECKPOINT_NAME
 from policies.checkpoint_info import checkpoint_settings
 from policies.closed_loop import (
     ClosedLoopConfig,
@@ -95,7 +96,7 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
                           "logs add obj1_*.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         policy, seed = partition_policy_seed(context)
-        ckpt = checkpoint_dir(settings, task, policy, seed) / "checkpoint.pt"
+        ckpt = checkpoint_dir(settings, task, policy, seed) / CHECKPOINT_NAME
         if not ckpt.exists():
             raise FileNotFoundError(f"task {task}: checkpoint {ckpt} missing: materialise {task}/policy "
                                     f"[{policy}|{seed}] first")
