@@ -15,18 +15,21 @@ from policies.closed_loop import (
     example_to_npz,
     primary_placements,
 )
+from policies.diagnostics import demo_start_diagnostic
 from tacit_pipeline.common.provenance import capture_provenance
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation import trial_store as ts
+from tacit_pipeline.evaluation.demo_start import DemoStartConfig, plot_demo_start
 from tacit_pipeline.evaluation.report import render_report
 from tacit_pipeline.evaluation.rollout import RolloutConfig, write_parquet_atomic
 from tacit_pipeline.labels.coverage import label_coverage
 from tacit_pipeline.labels.training_set import read_labels_store
 
 from .compute import GPU_POOL, GPU_STEP_TAGS
+from .curves import read_curves
 from .labels import coverage_config, labels_path, observation_config
 from .plots import png_markdown
-from .raw import sim_config
+from .raw import read_raw_manifest, sim_config
 from .resources import BENCHMARK_TASKS, TASKS, TacitSettings
 from .training import POLICY_PARTITIONS, checkpoint_dir, partition_policy_seed
 
@@ -58,14 +61,9 @@ def run_settings(settings: TacitSettings, task: str, checkpoint: str) -> dict:
 
 
 def demo_start_metadata(context, settings: TacitSettings, task: str, checkpoint: str) -> dict:
-    """Issue 8 diagnostic: the policy run closed loop from exactly the first
+    """Diagnostic: the policy run closed loop from exactly the first
     ``settings.demo_start_episodes`` simulated demonstrations' initial states, palm trajectory
     against the demonstration's (a table, and the plot of the first)."""
-    from policies.diagnostics import demo_start_diagnostic
-    from tacit_pipeline.evaluation.demo_start import DemoStartConfig, plot_demo_start
-
-    from .raw import read_raw_manifest
-
     m = read_raw_manifest(settings, task)
     if settings.demo_start_episodes <= 0 or m.get("source") != "simulator":
         return {}
@@ -195,8 +193,6 @@ def report_asset(task: str) -> dg.AssetsDefinition:
             if example is not None:
                 break
         out_dir = Path(settings.reports_dir) / task
-        from .curves import read_curves
-
         res = render_report(logs, coverage, out_dir, attention_example=example, curves=read_curves(settings, task),
                             summaries=summaries, sources=sources)
         return dg.MaterializeResult(metadata=report_metadata(res, n_files, out_dir / "report.md", sources))

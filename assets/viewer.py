@@ -1,4 +1,4 @@
-"""The episode viewer asset (issue 10, item 4): one labelled episode as a Rerun recording (``.rrd``).
+"""The episode viewer asset: one labelled episode as a Rerun recording (``.rrd``).
 
 ``<task>/episode_view`` writes ``tacit_pipeline.viz.rerun_episode``'s recording of the first
 labelled episode (or the one named in its run config) to ``<root>/<task>/views/<episode>.rrd``;

@@ -1,4 +1,4 @@
-"""``tacit-view``: one episode as a Rerun recording, with a trained policy's attention (issue 10, item 4).
+"""``tacit-view``: one episode as a Rerun recording, with a trained policy's attention.
 
 ``tacit-view EPISODE.zarr OUT.rrd [--checkpoint CKPT] [--labels LABELS.zarr] [--stride N] [--no-rgb]``
 writes ``tacit_pipeline.viz.rerun_episode``'s recording of the episode and prints the command
@@ -28,6 +28,7 @@ from tacit_pipeline.labels.observation import (
     episode_labels,
     record_difference,
 )
+from tacit_pipeline.labels.training_set import read_labels_store, read_observation_record
 from tacit_pipeline.viz.rerun_episode import AttentionWeights, ViewConfig, write_episode_recording
 
 from .checkpoint import CHECKPOINT_FORMAT
@@ -100,8 +101,6 @@ def checkpoint_attention(checkpoint_path: str | os.PathLike, ep: fmt.Episode, la
 
 
 def _labels_from_store(store: Path, episode_id: str) -> tuple[EpisodeLabels, dict | None]:
-    from tacit_pipeline.labels.training_set import read_labels_store, read_observation_record
-
     for lb in read_labels_store(store):
         if lb.episode_id == episode_id:
             return lb, read_observation_record(store)
