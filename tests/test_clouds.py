@@ -4,15 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tacit_pipeline.labels.clouds import (
-    CloudConfig,
-    crop_box,
-    farthest_point_sample,
-    frame_clouds,
-    transform_points,
-    unproject_depth,
-    voxel_filter,
-)
+from tacit_pipeline.labels.camera_points import crop_box, cropped_world_points, transform_points, unproject_depth
+from tacit_pipeline.labels.clouds import CloudConfig, episode_clouds, frame_clouds
+from tacit_pipeline.labels.downsample import farthest_point_sample, voxel_filter
 from tacit_pipeline.labels.taxels import six_channel_cloud, tactile_world_points
 from tests.label_factories import (
     DEPTH_SCALE,
@@ -157,8 +151,6 @@ def test_observation_from_frame_equals_episode_labels_frame():
 
 
 def test_fused_world_points_equal_the_composition():
-    from tacit_pipeline.labels.clouds import cropped_world_points
-
     depth = render_depth(scale=2)
     depth[::7, ::5] = 0  # holes
     K2 = K.copy()
@@ -184,8 +176,6 @@ def test_optional_outlier_removal_drops_an_isolated_return():
 
 def _per_frame_clouds(depth, scale, Kx, E, cfg):
     """The per-frame reference composition: fused unprojection + crop, voxel filter, FPS."""
-    from tacit_pipeline.labels.clouds import cropped_world_points
-
     q = voxel_filter(cropped_world_points(depth, scale, Kx, E, cfg.crop_min, cfg.crop_max), cfg.voxel_size)
     idx = farthest_point_sample(q, max(cfg.n_camera, cfg.n_dp3), cfg.fps_start_idx, cfg.fps_height)
     return q, q[idx[: cfg.n_camera]], q[idx[: cfg.n_dp3]]
@@ -201,8 +191,6 @@ def _moving_sphere_frames(n: int = 5) -> np.ndarray:
 
 
 def test_episode_clouds_equal_the_per_frame_composition_bit_for_bit():
-    from tacit_pipeline.labels.clouds import cropped_world_points, episode_clouds
-
     depth = _moving_sphere_frames()
     K2 = K.copy()
     K2[:2] *= 2
@@ -240,8 +228,6 @@ def test_episode_clouds_equal_the_per_frame_composition_bit_for_bit():
 
 
 def test_episode_clouds_name_the_first_empty_frame():
-    from tacit_pipeline.labels.clouds import episode_clouds
-
     depth = _moving_sphere_frames(4)
     depth[2] = 0
     depth[3] = 0

@@ -3,7 +3,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from tacit_pipeline.labels.clouds import transform_points, unproject_depth
+from tacit_pipeline.labels.camera_points import transform_points, unproject_depth
 from tacit_pipeline.sim.camera import (
     CameraConfig,
     RayCamera,
