@@ -86,11 +86,16 @@ def save_checkpoint_atomic(path: Path, payload: dict) -> None:
                       "expected a writable directory with free space") from exc
 
 
+def identity_knobs(cfg: TrainConfig) -> dict:
+    """Every ``TrainConfig`` knob that changes the weights (all but ``RESUME_COMPATIBLE_FIELDS``): the
+    ``train_config`` of a checkpoint's identity."""
+    return {k: v for k, v in to_dict(cfg).items() if k not in RESUME_COMPATIBLE_FIELDS}
+
+
 def checkpoint_identity(policy_name: str, cfg: TrainConfig, seed: int, fingerprint: str) -> dict:
     """What a checkpoint must match to be resumed: policy, seed, data and every knob that
     changes the weights (``RESUME_COMPATIBLE_FIELDS`` do not)."""
-    knobs = {k: v for k, v in to_dict(cfg).items() if k not in RESUME_COMPATIBLE_FIELDS}
-    return {"policy_name": policy_name, "train_config": knobs, "seed": int(seed), "data": fingerprint}
+    return {"policy_name": policy_name, "train_config": identity_knobs(cfg), "seed": int(seed), "data": fingerprint}
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:
