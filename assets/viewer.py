@@ -1,4 +1,4 @@
-"""The episode viewer asset (issue 10, item 4): one labelled episode as a Rerun recording (``.rrd``).
+"""The episode viewer asset: one labelled episode as a Rerun recording (``.rrd``).
 
 ``<task>/episode_view`` writes ``tacit_pipeline.viz.rerun_episode``'s recording of the first
 labelled episode (or the one named in its run config) to ``<root>/<task>/views/<episode>.rrd``;
@@ -17,7 +17,7 @@ from pathlib import Path
 import dagster as dg
 import numpy as np
 
-from policies.train import CHECKPOINT_NAME
+from policies.checkpoint import CHECKPOINT_NAME
 from policies.view import checkpoint_attention
 from tacit_pipeline.episodes import format as fmt
 from tacit_pipeline.labels.observation import config_from_record
