@@ -133,9 +133,9 @@ FS_TIME_SLACK_S = 2.0  # a file's mtime may lag time.time() by the file system's
 def print_study(sp, settings, jobs: int) -> None:
     """``--list`` of the study plan: each step's command, its cells and estimate, what is skipped and
     why, and the estimated total with the measurements it uses."""
-    from .study_estimate import measurements_text, step_estimate, wall_seconds
     from policies.checkpoint import CHECKPOINT_NAME
 
+    from .study_estimate import measurements_text, step_estimate, wall_seconds
     from .training import checkpoint_dir
 
     print(f"study plan, parts: {', '.join(sp.parts)}")
