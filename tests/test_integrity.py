@@ -263,3 +263,17 @@ def test_store_digest_follows_content_not_location(tmp_path):
     before = store_digest(plain)
     g["x"][3] = 99
     assert store_digest(plain) != before
+
+
+def test_an_episode_store_is_byte_identical_under_any_hash_seed(tmp_path):
+    # TIME_ARRAYS is a set: its iteration order follows PYTHONHASHSEED, and the chunk manifest in the store's
+    # root attributes (part of the store's digest) must not
+    script = ("import sys; from tests.factories import tiny_episode; "
+              "from tacit_pipeline.episodes.format import write_episode; write_episode(sys.argv[1], tiny_episode())")
+    texts = []
+    for seed in ("1", "2", "3"):
+        out = tmp_path / f"seed{seed}"
+        env = {**os.environ, "PYTHONHASHSEED": seed}
+        subprocess.run([sys.executable, "-c", script, str(out)], check=True, env=env, cwd=Path(__file__).parents[1])
+        texts.append([(p.relative_to(out).as_posix(), p.read_bytes()) for p in sorted(out.rglob("zarr.json"))])
+    assert texts[0] and texts[0] == texts[1] == texts[2]

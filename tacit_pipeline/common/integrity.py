@@ -65,7 +65,9 @@ def record_chunks(store: str | os.PathLike, time_axes: dict[str, int] | None = N
             if f.is_file() and f.name != "zarr.json":
                 chunks[f.relative_to(adir).as_posix()] = [f.stat().st_size, _file_crc(f)]
         arrays[adir.relative_to(store).as_posix()] = chunks
-    return {"version": MANIFEST_VERSION, "arrays": arrays, "time_axis": dict(time_axes or {})}
+    # sorted: a caller's set of array names iterates in a per-process hash order, and the manifest's bytes
+    # (a store's digest, episodes.format) must not depend on it
+    return {"version": MANIFEST_VERSION, "arrays": arrays, "time_axis": dict(sorted((time_axes or {}).items()))}
 
 
 def write_manifest(store: str | os.PathLike, time_axes: dict[str, int] | None = None) -> dict:
