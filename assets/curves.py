@@ -35,7 +35,8 @@ def curve_rollout_config(settings: TacitSettings, task: str) -> RolloutConfig:
     base = RolloutConfig(placements=primary_placements(task))
     return dataclasses.replace(base, horizon_s=settings.eval_horizon_s,
                                session_seeds=base.session_seeds[: settings.curve_sessions],
-                               trials_per_placement=settings.curve_trials_per_placement)
+                               trials_per_placement=settings.curve_trials_per_placement,
+                               lockstep=settings.eval_lockstep)
 
 
 def read_curves(settings: TacitSettings, task: str) -> pd.DataFrame | None:

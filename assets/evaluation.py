@@ -39,7 +39,7 @@ def rollout_config(settings: TacitSettings, task: str) -> RolloutConfig:
     base = RolloutConfig(placements=primary_placements(task))
     return dataclasses.replace(base, horizon_s=settings.eval_horizon_s,
                                session_seeds=base.session_seeds[: settings.eval_sessions],
-                               trials_per_placement=settings.eval_trials(task))
+                               trials_per_placement=settings.eval_trials(task), lockstep=settings.eval_lockstep)
 
 
 def demo_start_metadata(context, settings: TacitSettings, task: str, checkpoint: str) -> dict:

@@ -10,6 +10,7 @@ import dagster as dg
 from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.common.paths import DataLayout
 from tacit_pipeline.common.protocol import PROTOCOL
+from tacit_pipeline.evaluation.rollout import DEFAULT_LOCKSTEP
 from tacit_pipeline.labels.contact import task_event_config
 
 DEFAULT_TASKS = ("ball", "peg")  # the robot-like tasks of `make run` / `make reproduce` (assets/plan.py)
@@ -72,6 +73,9 @@ class TacitSettings(dg.ConfigurableResource):
     train_restart: bool = os.environ.get("TACIT_TRAIN_RESTART", "0").lower() in ("1", "true", "yes")
     observe_every: int = 50  # training steps per context.log line / AssetObservation
     eval_workers: int = int(os.environ.get("TACIT_EVAL_WORKERS", "2"))  # parallel sessions (one core each)
+    # trials each worker steps together, one policy call per replan on their batch (RolloutConfig.lockstep; the
+    # default is the fastest width measured, docs/performance.md; 1: one trial at a time)
+    eval_lockstep: int = int(os.environ.get("TACIT_EVAL_LOCKSTEP", str(DEFAULT_LOCKSTEP)))
     eval_sessions: int = int(os.environ.get("TACIT_EVAL_SESSIONS", "3"))  # paper: three sessions
     # sweeps: trials per placement and evaluation seed. eval_trials_per_placement (env TACIT_EVAL_TRIALS) overrides
     # every task; None: the task's eval_trials_per_task entry (fruit/cube: the paper's 3), else DEFAULT_EVAL_TRIALS (2)

@@ -2,9 +2,10 @@
 
 ``evaluate_checkpoint`` runs the paper's trial design (five placements x two trials x three
 sessions) with ``tacit_pipeline.evaluation.rollout``; sessions run in parallel worker processes (one
-core each), each loading the checkpoint itself. The policy sees exactly what a recorded
-demonstration gives the training set: ``observation_from_frame`` of each simulator frame,
-with the observation config stored in the checkpoint (a different one is refused), and the
+core each), each loading the checkpoint itself and stepping ``RolloutConfig.lockstep`` trials together
+(one policy call per replan on their batch, the camera rendered only on the frames the policy reads).
+The policy sees exactly what a recorded demonstration gives the training set: ``observation_from_frame``
+of each simulator frame, with the observation config stored in the checkpoint (a different one is refused), and the
 rollout executes the checkpoint's ``n_action_steps`` per policy call.
 """
 from __future__ import annotations
@@ -159,12 +160,12 @@ def _run_session(args) -> tuple[pd.DataFrame, dict | None]:
     rc = dataclasses.replace(rc, session_seeds=(rc.session_seeds[session_index],))
     policy = load_policy(checkpoint)
 
-    def make_env():
+    def make_env():  # one per trial the session runs at a time (RolloutConfig.lockstep)
         env = SimEnv(task, cfg.sim)
         return HeldoutEnv(env, task) if cfg.split == "heldout" else env
 
-    env = make_env()
-    recorder = AttentionRecorder(env, n_camera=policy.config.n_camera, at_time=cfg.attention_at_s, config=rc) \
+    # the recorder follows each trial in its own env (AttentionRecorder.for_trial)
+    recorder = AttentionRecorder(None, n_camera=policy.config.n_camera, at_time=cfg.attention_at_s, config=rc) \
         if policy.config.use_attention and session_index == 0 else None
     per_session = len(rc.placements) * rc.trials_per_placement
 
@@ -178,7 +179,7 @@ def _run_session(args) -> tuple[pd.DataFrame, dict | None]:
                    "reach": bool(row["reach"]), "success": bool(info["success"]),
                    "min_tip_distance_mm": float(1000 * row["min_tip_distance"]), "seconds": float(info["wall_s"])})
 
-    df = run_trials(lambda: env, policy.predict_action, observation_builder(oc, policy.config.oracle_object),
+    df = run_trials(make_env, policy.predict_action, observation_builder(oc, policy.config.oracle_object),
                     meta, rc, on_step=recorder, progress=trial_done)
     df["session"] = session_index
     df["eval_seed"] = int(rc.session_seeds[0])

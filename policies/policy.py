@@ -33,7 +33,22 @@ def conditioning(z_obs: torch.Tensor, attention_features: list[torch.Tensor]) ->
     return torch.cat([z_obs, *attention_features], dim=-1)
 
 
+def initial_noise(shape: tuple[int, ...], generator, like: torch.Tensor) -> torch.Tensor:
+    """The DDIM start x_T ~ N(0, I) of shape (B, ...): from one generator (or the global RNG) for the whole
+    batch, or from a list of B generators, sample i's noise drawn from generator i alone (as it would be at
+    batch 1), so a sample does not depend on the batch it shares."""
+    if not isinstance(generator, (list, tuple)):
+        return torch.randn(shape, generator=generator, device=like.device, dtype=like.dtype)
+    if len(generator) != shape[0]:
+        raise ValueError(f"policy sampling: generator: expected one per sample ({shape[0]}), got {len(generator)}")
+    return torch.cat([torch.randn((1, *shape[1:]), generator=g, device=like.device, dtype=like.dtype)
+                      for g in generator])
+
+
 class VisuotactileDiffusionPolicy(nn.Module):
+    # predict_action takes a list of generators, one per batch sample (rollout.run_lockstep batches trials)
+    per_sample_generators = True
+
     def __init__(self, config: PolicyConfig):
         super().__init__()
         self.config = config.validate()
@@ -217,12 +232,14 @@ class VisuotactileDiffusionPolicy(nn.Module):
         return torch.stack([h["weights"][:, :c.n_camera] for h in heads], dim=1)
 
     @torch.no_grad()
-    def predict_action(self, obs: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        """DDIM sampling (10 steps) of the 20-step action chunk, returned in original units."""
+    def predict_action(self, obs: dict, generator: torch.Generator | list[torch.Generator] | None = None
+                       ) -> dict[str, torch.Tensor]:
+        """DDIM sampling (10 steps) of the 20-step action chunk, returned in original units. ``generator``: one
+        for the batch, or one per sample (``initial_noise``; DDIM at eta 0 draws no further noise)."""
         c = self.config
         cond, heads = self.encode(obs)
         b = cond.shape[0]
-        traj = torch.randn((b, c.horizon, c.action_dim), generator=generator, device=cond.device, dtype=cond.dtype)
+        traj = initial_noise((b, c.horizon, c.action_dim), generator, cond)
         self.scheduler.set_timesteps(c.num_inference_steps, device=cond.device)
         unet = self._inference_unet(traj, self.scheduler.timesteps[0], cond)
         for t in self.scheduler.timesteps:

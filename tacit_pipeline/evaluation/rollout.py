@@ -56,6 +56,7 @@ import torch
 from tacit_pipeline.common.protocol import PROTOCOL
 
 AXES = ("x", "y", "z")
+DEFAULT_LOCKSTEP = 8  # trials per lockstep loop: the fastest width measured (docs/performance.md)
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,12 @@ class RolloutConfig:
     active_depth: float = PROTOCOL.active_depth  # m, taxel activation depth (closed loop: the checkpoint's)
     sensed_tips: tuple[int, ...] = (0, 1, 2)  # fingertip_poses rows of thumb, index, middle
     stop_on_success: bool = True  # end the trial once success is decided (ours)
+    # trials one worker steps together, the policy called once per replan on the batch of those replanning
+    # (run_lockstep; 1: one trial at a time). Default: the fastest width measured (docs/performance.md)
+    lockstep: int = DEFAULT_LOCKSTEP
+    # render the camera at every control step (the loop before sensors on demand, kept to measure it side by side);
+    # False: only the frames whose image is used (replanning frames). The logs are the same either way.
+    camera_every_frame: bool = False
 
     @property
     def n_steps(self) -> int:
@@ -219,6 +226,223 @@ def _nan_attention() -> dict:
     return {f"attn_{n}_{a}": np.nan for n in ("centroid", "peak") for a in AXES}
 
 
+class _Trial:
+    """One trial's state while a rollout loop runs it: its env, seeds, the chunk it executes, and the log
+    ``log_step`` builds and ``trial_log`` finishes (the single-trial and the lockstep loop share both)."""
+
+    def __init__(self, env, placement, seed: int, meta: dict, config: RolloutConfig, hook: Callable | None,
+                 index: int = 0):
+        self.env, self.placement, self.seed, self.meta, self.config = env, placement, int(seed), meta, config
+        self.hook, self.index = hook, index
+        self.gen = torch.Generator().manual_seed(self.seed)
+        self.calib = env.calibration()
+        self.bimanual = _is_bimanual(env)
+        self.on_demand = getattr(env, "camera_mode", None) == "on_demand"
+        self.rows: list[dict] = []
+        self.poses: list[np.ndarray] = []  # per logged frame, (K, 7) object poses (two-object tasks' obj1_*, stages)
+        self.contacts: list[np.ndarray] = []  # two-arm tasks: per logged frame, each hand touching the object
+        self.seen = self.success = self.last = False
+        self.chunk: np.ndarray | None = None
+        self.used = self.step = 0
+        self.row: dict = {}
+        self.obs = self.out = None
+        self.t0 = time.perf_counter()
+        self.frame = env.reset(placement, self.seed)
+
+    @property
+    def replans(self) -> bool:
+        """The policy is called on this step's frame."""
+        return not self.last and (self.chunk is None or self.used >= self.config.n_action_steps)
+
+
+def log_step(trial: _Trial) -> None:
+    """The log row of ``trial``'s current frame (and the per-step arrays its end-of-trial columns need), and
+    whether this is its last logged frame; the replan columns follow once the policy has been called."""
+    env, frame, config = trial.env, trial.frame, trial.config
+    row = _frame_row(frame, np.asarray(env.object_position(), dtype=np.float64), config)
+    pose = _object_poses(env)
+    if trial.bimanual:
+        trial.contacts.append(np.asarray(env.hand_contacts(), dtype=bool).reshape(2))
+    if pose is not None:
+        trial.poses.append(pose)
+        if len(pose) > 1:
+            row.update({f"obj1_{a}": pose[1, i] for i, a in enumerate(AXES)})
+    now = tactile_now(frame, config)
+    trial.seen = trial.seen or now
+    row.update(step=trial.step, tactile_now=now, tactile_active=trial.seen)
+    trial.last = trial.step == config.n_steps or (config.stop_on_success and trial.success)
+    trial.row = row
+
+
+def trial_log(trial: _Trial) -> pd.DataFrame:
+    """The finished trial's log: its rows, the stage columns of its object trajectory, the trial keys."""
+    env, config, meta = trial.env, trial.config, trial.meta
+    df = pd.DataFrame(trial.rows)
+    if _has_stages(env):
+        extra = {"contacts": np.stack(trial.contacts), "basket_xy": env.basket_xy()} if trial.bimanual else {}
+        for name, col in stage_columns(env.task, np.stack(trial.poses), env.config.task, **extra).items():
+            df[name] = col
+    for k, v in meta.items():
+        df[k] = v
+    df["placement"] = trial.placement
+    df["reset_seed"] = trial.seed
+    df["success"] = trial.success
+    df["horizon_s"] = float(config.horizon_s)  # the trial's own horizon: the summary trims the log there
+    lead = [c for c in ("task", "split", "policy", "seed", "trial", "placement", "session") if c in df]
+    return df[lead + [c for c in df.columns if c not in lead]]
+
+
+def _set_chunk(trial: _Trial, obs: dict, out: dict) -> None:
+    chunk = _numpy(out["action"])
+    n = trial.config.n_action_steps
+    if chunk.ndim != 3 or chunk.shape[0] != 1 or chunk.shape[1] < n:
+        raise ValueError(f"trial placement {trial.placement}: field 'action': expected (1, >= {n}, D), got "
+                         f"{chunk.shape}")
+    trial.chunk, trial.used, trial.obs, trial.out = chunk, 0, obs, out
+    trial.row.update(replan=True, **_attention(out))
+
+
+def _cat_batches(batches: list[dict]) -> dict:
+    return {k: torch.cat([b[k] for b in batches]) for k in batches[0]}
+
+
+def _split_output(out: dict, n: int) -> list[dict]:
+    """A batched policy output as ``n`` batch-1 outputs (entries without a leading batch axis are shared)."""
+    def part(v, j):
+        if isinstance(v, (torch.Tensor, np.ndarray)) and v.ndim >= 1 and v.shape[0] == n:
+            return v[j:j + 1]
+        return v
+    return [{k: part(v, j) for k, v in out.items()} for j in range(n)]
+
+
+def plan(trials: list[_Trial], policy: Callable, obs_builder: Callable, pass_gen: bool, batched: bool) -> None:
+    """Call the policy on the current frames of ``trials`` (those that replan at this step): their camera
+    images rendered now when on demand, one call on the batch of them when ``batched`` (each trial's
+    diffusion noise from its own generator), else one call per trial."""
+    for t in trials:
+        if t.on_demand:
+            t.frame = {**t.frame, **t.env.camera_images()}
+    obs = [obs_builder(t.frame, t.calib) for t in trials]
+    if batched and len(trials) > 1:
+        out = policy(_cat_batches([_to_batch(o) for o in obs]), generator=[t.gen for t in trials])
+        for t, o, part in zip(trials, obs, _split_output(out, len(trials))):
+            _set_chunk(t, o, part)
+        return
+    for t, o in zip(trials, obs):
+        _set_chunk(t, o, policy(_to_batch(o), generator=t.gen) if pass_gen else policy(_to_batch(o)))
+
+
+def _advance(trial: _Trial) -> bool:
+    """Hook, record and (unless it was the trial's last frame) execute the next action; True when finished."""
+    if trial.obs is None:
+        trial.row.update(replan=False, **_nan_attention())
+    if trial.hook is not None:
+        trial.hook(trial.step, trial.frame, trial.obs, trial.out)
+    trial.rows.append(trial.row)
+    trial.obs = trial.out = None
+    if trial.last:
+        return True
+    trial.frame = trial.env.step(np.asarray(trial.chunk[0, trial.used], dtype=np.float64))
+    trial.used += 1
+    trial.step += 1
+    trial.success = trial.success or bool(trial.env.success())
+    return False
+
+
+def _samples_per_generator(policy) -> bool:
+    """True when the policy (or the object a bound method belongs to) declares ``per_sample_generators``: it
+    takes a list of generators, one per batch sample, each sample's noise drawn from its own."""
+    return any(bool(getattr(o, "per_sample_generators", False)) for o in (policy, getattr(policy, "__self__", None)))
+
+
+def lockstep_width(policy, config: RolloutConfig) -> int:
+    """Trials one loop steps together: ``config.lockstep``, or 1 for a policy that cannot sample a batch with
+    one generator per trial (no ``per_sample_generators``; batching it would tie a trial's noise to its batch)
+    or that keeps state between calls (a ``reset`` method: trials sharing it would disturb each other)."""
+    if int(config.lockstep) < 1:
+        raise ValueError(f"field 'lockstep': expected >= 1 trials, got {config.lockstep}")
+    if not (_accepts_generator(policy) and _samples_per_generator(policy)) or callable(getattr(policy, "reset",
+                                                                                              None)):
+        return 1
+    return int(config.lockstep)
+
+
+def _hook_for(on_step, env):
+    """The ``on_step`` hook of one trial: ``on_step.for_trial(env)`` where the hook keeps state per trial (as
+    ``AttentionRecorder``), else ``on_step`` itself."""
+    if on_step is None:
+        return None
+    for_trial = getattr(on_step, "for_trial", None)
+    return for_trial(env) if callable(for_trial) else on_step
+
+
+def run_lockstep(envs: list, specs, policy: Callable, obs_builder: Callable, config: RolloutConfig,
+                 on_step: Callable | None = None, on_done: Callable | None = None) -> None:
+    """Run the trials ``specs`` (an iterable of ``(placement, seed, meta)`` in run order) on ``len(envs)`` envs
+    stepped together: at every control step each running trial logs its frame, the trials that replan there
+    are passed to the policy together (``plan``), and each executes its next action. A finished trial (horizon
+    or early success) leaves and the next trial starts in its env at the next replanning step of the others
+    (every trial replans each ``n_action_steps`` steps from its reset, so the batch stays aligned).
+    ``on_done(trial_index, log, wall_s)`` gets each trial's log as it finishes. ``config.n_action_steps`` must
+    be set (``_with_policy_steps``)."""
+    pass_gen = _accepts_generator(policy)
+    if len(envs) > 1 and lockstep_width(policy, dataclasses.replace(config, lockstep=len(envs))) == 1:
+        raise ValueError(f"field 'lockstep': {len(envs)} trials in lockstep need a policy that samples with one "
+                         f"generator per trial and keeps no state (lockstep_width), got {policy!r}")
+    if len({id(e) for e in envs}) != len(envs):
+        raise ValueError(f"field 'lockstep': expected one env per trial run together, got {len(envs)} slots "
+                         f"holding {len({id(e) for e in envs})} envs")
+    stateful = callable(getattr(policy, "reset", None))
+    batched = len(envs) > 1 and _samples_per_generator(policy)
+    n = config.n_action_steps
+    pending = iter(enumerate(specs))
+    slots: list[_Trial | None] = [None] * len(envs)
+    mode = "every_frame" if config.camera_every_frame else "on_demand"
+    before = [getattr(e, "camera_mode", None) for e in envs]
+    for e in envs:
+        if callable(getattr(e, "set_camera_mode", None)):
+            e.set_camera_mode(mode)
+    tick, exhausted = 0, False
+    try:
+        with torch.random.fork_rng(devices=[]), torch.inference_mode():
+            while True:
+                if tick % n == 0 and not exhausted:
+                    for i, env in enumerate(envs):
+                        if slots[i] is None:
+                            nxt = next(pending, None)
+                            if nxt is None:
+                                exhausted = True
+                                break
+                            index, (placement, seed, meta) = nxt
+                            if stateful:
+                                policy.reset()
+                            if not pass_gen:
+                                torch.manual_seed(int(seed))
+                            slots[i] = _Trial(env, placement, seed, dict(meta), config, _hook_for(on_step, env),
+                                              index)
+                running = [t for t in slots if t is not None]
+                if not running:
+                    if exhausted:
+                        break
+                    tick += n - tick % n
+                    continue
+                for t in running:
+                    log_step(t)
+                want = [t for t in running if t.replans]
+                if want:
+                    plan(want, policy, obs_builder, pass_gen, batched)
+                for i, t in enumerate(slots):
+                    if t is not None and _advance(t):
+                        slots[i] = None
+                        if on_done is not None:
+                            on_done(t.index, trial_log(t), time.perf_counter() - t.t0)
+                tick += 1
+    finally:
+        for e, m in zip(envs, before):
+            if m is not None:
+                e.set_camera_mode(m)
+
+
 def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed: int,
               meta: dict | None = None, config: RolloutConfig = RolloutConfig(),
               on_step: Callable | None = None) -> pd.DataFrame:
@@ -229,7 +453,9 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
     jitter) and the noise-generator seed, ``meta`` constant columns (``task, policy, seed``
     = training seed, ``trial, session``, optional ``split``), ``on_step(step, frame, obs,
     out)`` an optional hook called on every logged frame, with the policy input and output
-    on replanning frames and ``None, None`` elsewhere (e.g. ``AttentionRecorder``).
+    on replanning frames and ``None, None`` elsewhere (e.g. ``AttentionRecorder``); with the camera on
+    demand (``config.camera_every_frame`` False and an env with ``set_camera_mode``) only replanning
+    frames carry the camera images.
     Returns one row per logged frame: the reset frame (step 0) and the frame after each
     executed action, up to ``horizon_s`` or early success.
     """
@@ -240,71 +466,10 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
     config = _with_policy_steps(config, policy)
     if config.n_action_steps < 1:
         raise ValueError(f"field 'n_action_steps': expected >= 1, got {config.n_action_steps}")
-    calib = env.calibration()
-    gen = torch.Generator().manual_seed(int(seed))
-    pass_gen = _accepts_generator(policy)
-    if callable(getattr(policy, "reset", None)):
-        policy.reset()
-
-    rows: list[dict] = []
-    poses: list[np.ndarray] = []  # per logged frame, (K, 7) object poses (two-object tasks' obj1_* and stages)
-    contacts: list[np.ndarray] = []  # two-arm tasks: per logged frame, each hand touching the object (stages)
-    bimanual = _is_bimanual(env)
-    seen = False
-    success = False
-    with torch.random.fork_rng(devices=[]), torch.inference_mode():
-        if not pass_gen:
-            torch.manual_seed(int(seed))
-        frame = env.reset(placement, int(seed))
-        chunk: np.ndarray | None = None
-        used = 0
-        for step in range(config.n_steps + 1):
-            row = _frame_row(frame, np.asarray(env.object_position(), dtype=np.float64), config)
-            pose = _object_poses(env)
-            if bimanual:
-                contacts.append(np.asarray(env.hand_contacts(), dtype=bool).reshape(2))
-            if pose is not None:
-                poses.append(pose)
-                if len(pose) > 1:
-                    row.update({f"obj1_{a}": pose[1, i] for i, a in enumerate(AXES)})
-            now = tactile_now(frame, config)
-            seen = seen or now
-            row.update(step=step, tactile_now=now, tactile_active=seen)
-            last = step == config.n_steps or (config.stop_on_success and success)
-            if not last and (chunk is None or used >= config.n_action_steps):
-                obs = obs_builder(frame, calib)
-                out = policy(_to_batch(obs), generator=gen) if pass_gen else policy(_to_batch(obs))
-                chunk = _numpy(out["action"])
-                if chunk.ndim != 3 or chunk.shape[0] != 1 or chunk.shape[1] < config.n_action_steps:
-                    raise ValueError(f"trial placement {placement}: field 'action': expected (1, >= "
-                                     f"{config.n_action_steps}, D), got {chunk.shape}")
-                used = 0
-                row.update(replan=True, **_attention(out))
-            else:
-                obs = out = None
-                row.update(replan=False, **_nan_attention())
-            if on_step is not None:
-                on_step(step, frame, obs, out)
-            rows.append(row)
-            if last:
-                break
-            frame = env.step(np.asarray(chunk[0, used], dtype=np.float64))
-            used += 1
-            success = success or bool(env.success())
-
-    df = pd.DataFrame(rows)
-    if _has_stages(env):
-        extra = {"contacts": np.stack(contacts), "basket_xy": env.basket_xy()} if bimanual else {}
-        for name, col in stage_columns(env.task, np.stack(poses), env.config.task, **extra).items():
-            df[name] = col
-    for k, v in meta.items():
-        df[k] = v
-    df["placement"] = placement
-    df["reset_seed"] = int(seed)
-    df["success"] = success
-    df["horizon_s"] = float(config.horizon_s)  # the trial's own horizon: the summary trims the log there
-    lead = [c for c in ("task", "split", "policy", "seed", "trial", "placement", "session") if c in df]
-    return df[lead + [c for c in df.columns if c not in lead]]
+    logs = []
+    run_lockstep([env], [(placement, seed, meta)], policy, obs_builder, config, on_step,
+                 on_done=lambda i, df, wall: logs.append(df))
+    return logs[0]
 
 
 class AttentionRecorder:
@@ -313,25 +478,60 @@ class AttentionRecorder:
     and no tactile activation yet. ``example`` is then a dict for
     ``report.render_report(attention_example=...)``: ``rgb, intrinsics, extrinsic,
     camera_points (n_camera, 3), weights (n_camera,), object_position, centroid, peak, time``.
-    Camera points are the first ``n_camera`` rows of ``obs["point_cloud"]`` (INTERFACES.md)."""
+    Camera points are the first ``n_camera`` rows of ``obs["point_cloud"]`` (INTERFACES.md).
+
+    Over several trials the example is the one their run order gives (a touch in a trial ends the search, as
+    if the trials ran one after the other), whether they run in sequence or in lockstep: the rollout loops
+    take a per-trial view (``for_trial``), and ``example`` reads the views in run order."""
 
     def __init__(self, env, n_camera: int, at_time: float, config: RolloutConfig = RolloutConfig()):
         self.env, self.n_camera, self.at_time, self.config = env, n_camera, at_time, config
-        self.example: dict | None = None
-        self._touched = False
+        self._views: list[_AttentionView] = []
+        self._direct: _AttentionView | None = None
+
+    def for_trial(self, env) -> "_AttentionView":
+        """The hook of one trial run in ``env`` (the next in run order)."""
+        view = _AttentionView(self, env)
+        self._views.append(view)
+        return view
 
     def __call__(self, step: int, frame: dict, obs: dict, out: dict) -> None:
-        self._touched = self._touched or tactile_now(frame, self.config)
-        if self.example is not None or self._touched or out is None or "attention_weights" not in out:
+        if self._direct is None:  # called as a plain hook: one view for every frame it is given
+            self._direct = self.for_trial(self.env)
+        self._direct(step, frame, obs, out)
+
+    @property
+    def example(self) -> dict | None:
+        for view in self._views:
+            if view.example is not None:
+                return view.example
+            if view.touched:
+                return None
+        return None
+
+
+class _AttentionView:
+    """``AttentionRecorder``'s state for one trial: touched yet, and its example frame."""
+
+    def __init__(self, owner: AttentionRecorder, env):
+        self.owner, self.env = owner, env
+        self.example: dict | None = None
+        self.touched = False
+
+    def __call__(self, step: int, frame: dict, obs: dict, out: dict) -> None:
+        rec = self.owner
+        self.touched = self.touched or tactile_now(frame, rec.config)
+        if self.example is not None or self.touched or out is None or "attention_weights" not in out:
             return
-        if float(frame["time"]) < self.at_time:
+        if float(frame["time"]) < rec.at_time:
             return
         calib = self.env.calibration()
         cloud = _numpy(obs["point_cloud"])
+        n_camera = rec.n_camera
         self.example = {
             "rgb": np.asarray(frame["camera/rgb"]), "intrinsics": np.asarray(calib["intrinsics"]),
-            "extrinsic": np.asarray(calib["extrinsic"]), "camera_points": cloud[: self.n_camera, :3].copy(),
-            "weights": _numpy(out["attention_weights"]).reshape(-1, self.n_camera)[0].copy(),
+            "extrinsic": np.asarray(calib["extrinsic"]), "camera_points": cloud[: n_camera, :3].copy(),
+            "weights": _numpy(out["attention_weights"]).reshape(-1, n_camera)[0].copy(),
             "object_position": np.asarray(self.env.object_position(), dtype=np.float64),
             "centroid": _numpy(out["attention_centroid"]).reshape(-1,
                                                                   3)[0].copy() if "attention_centroid" in out else None,
@@ -346,32 +546,47 @@ def run_trials(env_factory: Callable, policy: Callable, obs_builder: Callable, m
     """Run the paper's trial design (§IV-D): for each session (one seed each), every
     placement ``trials_per_placement`` times: 5 x 2 x 3 = 30 trials per policy and task.
 
-    ``env_factory()`` builds one env per session (``reset`` re-initialises it per trial);
-    the per-trial reset and noise seeds come from ``trial_seed(session_seed, placement
-    index, rep)``. ``trial`` numbers trials 0..N-1 in run order. ``progress(done, total,
-    info)`` is called after each trial with ``info`` = trial keys, ``success``, ``wall_s`` (seconds
-    the trial took) and ``log`` (its trial log).
+    ``env_factory()`` builds the envs of each session: one per trial run at a time (``lockstep_width``:
+    ``config.lockstep`` for a policy that samples with one generator per trial, else 1); ``reset``
+    re-initialises an env per trial. The per-trial reset and noise seeds come from ``trial_seed(session_seed,
+    placement index, rep)``, so a trial's log does not depend on the lockstep width beyond the float
+    reduction order of a batched policy call. ``trial`` numbers trials 0..N-1 in run order and the logs come
+    in that order. ``progress(done, total, info)`` is called after each trial (as trials finish) with ``info``
+    = trial keys, ``success``, ``wall_s`` (seconds from the trial's reset to its end) and ``log`` (its trial log).
     """
     meta = dict(meta or {})
-    total = len(config.session_seeds) * len(config.placements) * config.trials_per_placement
-    logs, done = [], 0
+    config = _with_policy_steps(config, policy)
+    if config.n_action_steps < 1:
+        raise ValueError(f"field 'n_action_steps': expected >= 1, got {config.n_action_steps}")
+    per_session = len(config.placements) * config.trials_per_placement
+    total = len(config.session_seeds) * per_session
+    width = min(lockstep_width(policy, config), max(per_session, 1))
+    logs: dict[int, pd.DataFrame] = {}
     for session, sseed in enumerate(config.session_seeds):
-        env = env_factory()
-        for pi, placement in enumerate(config.placements):
-            for rep in range(config.trials_per_placement):
-                m = dict(meta, trial=done, session=session, eval_seed=int(sseed))
-                t0 = time.perf_counter()
-                df = run_trial(env, policy, obs_builder, placement, trial_seed(sseed, pi, rep), m,
-                               config, on_step=on_step)
-                logs.append(df)
-                done += 1
-                if progress is not None:
-                    progress(done, total, dict(m, placement=placement, success=bool(df["success"].iloc[0]),
-                                               wall_s=time.perf_counter() - t0, log=df))
-        close = getattr(env, "close", None)
-        if callable(close):
-            close()
-    return pd.concat(logs, ignore_index=True)
+        envs = [env_factory() for _ in range(width)]
+        for env in envs:
+            fps = float(getattr(env, "fps", config.fps))
+            if abs(fps - config.fps) > 1e-9:
+                raise ValueError(f"session {session}: field 'fps': expected env fps {config.fps}, got {fps}")
+        base = session * per_session
+        specs = [(placement, trial_seed(sseed, pi, rep),
+                  dict(meta, trial=base + pi * config.trials_per_placement + rep, session=session,
+                       eval_seed=int(sseed)))
+                 for pi, placement in enumerate(config.placements) for rep in range(config.trials_per_placement)]
+
+        def done(index: int, df: pd.DataFrame, wall: float, specs=specs, base=base) -> None:
+            logs[base + index] = df
+            if progress is not None:
+                placement, _, m = specs[index]
+                progress(len(logs), total, dict(m, placement=placement, success=bool(df["success"].iloc[0]),
+                                                wall_s=wall, log=df))
+
+        run_lockstep(envs, specs, policy, obs_builder, config, on_step, on_done=done)
+        for env in {id(e): e for e in envs}.values():
+            close = getattr(env, "close", None)
+            if callable(close):
+                close()
+    return pd.concat([logs[i] for i in sorted(logs)], ignore_index=True)
 
 
 def write_parquet_atomic(df: pd.DataFrame, path: str | os.PathLike) -> Path:

@@ -19,6 +19,13 @@ poses (8, 4, 4), palm poses (2, 4, 4), 6 tactile streams (3 per hand, arm 0's fi
 moves the basket's mocap body to the configuration's basket xy (``receptacle_xy``). The live
 success is ``tasks.handover_success`` step by step: a confirmed transfer (``hand_contacts``: hand
 1 touching the jug, hand 0 not, the jug clear of the table) and after it the containment streak.
+
+Camera modes (``set_camera_mode``): recorded demonstrations ("recorded", the default) render every frame, the
+depth noise of frame t drawn from one stream per reset after frames 0..t-1's. Closed-loop evaluation renders
+only the frames whose image is used ("on_demand": frames come without the camera arrays and
+``camera_images()`` renders the current state when asked); each frame's noise then comes from its own generator
+(``camera_frame_rng``: reset seed and step), so an image does not depend on which earlier frames were
+rendered and equals, bit for bit, the image of "every_frame" (every frame rendered with those generators).
 """
 from __future__ import annotations
 
@@ -62,6 +69,16 @@ from tacit_pipeline.sim.tasks import (
 )
 
 RESET_CLEARANCE = 1e-4  # m the object starts above its resting height (settles during settle_time)
+# SeedSequence word of the per-frame camera-noise generators; the reset's other streams: 0 placement jitter,
+# 1 the recorded camera stream, 2 tactile dropout, 3 the scripted expert, 4 the start pose
+CAMERA_FRAME_STREAM = 5
+CAMERA_MODES = ("recorded", "every_frame", "on_demand")
+
+
+def camera_frame_rng(seed: int, step: int) -> np.random.Generator:
+    """The camera-noise generator of the frame at control step ``step`` after a reset with ``seed`` (camera modes
+    "every_frame" and "on_demand"): its own stream, independent of every other frame's (ours)."""
+    return np.random.default_rng([int(seed), CAMERA_FRAME_STREAM, int(step)])
 
 
 def start_pose(config: SimConfig, rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray,
@@ -121,6 +138,8 @@ class SimEnv:
         self._ctrl_lo = self.model.actuator_ctrlrange[:, 0].copy()
         self._ctrl_hi = self.model.actuator_ctrlrange[:, 1].copy()
         self._rng = np.random.default_rng(0)
+        self._seed = 0
+        self.camera_mode = "recorded"
         self._steps = 0
         self._streak = 0
         self._success = False
@@ -253,6 +272,7 @@ class SimEnv:
             mujoco.mj_step(self.model, self.data)
         self.placement = int(placement) if np.ndim(placement) == 0 else -1
         self._rng = np.random.default_rng([int(seed), 1])
+        self._seed = int(seed)
         self.tactile.reset(np.random.default_rng([int(seed), 2]))
         self._steps = 0
         self._streak = 0
@@ -268,11 +288,15 @@ class SimEnv:
         if a.shape != (self.n_action,) or not np.all(np.isfinite(a)):
             raise ValueError(f"sim {self.task}: field action: expected ({self.n_action},) finite, got shape {a.shape}")
         self.data.ctrl[:] = np.clip(a, self._ctrl_lo, self._ctrl_hi)
-        for _ in range(self.config.substeps):
-            mujoco.mj_step(self.model, self.data)
+        self._advance()
         self._steps += 1
         self._update_success()
         return self.frame()
+
+    def _advance(self) -> None:
+        """The physics of one control step: ``config.substeps`` MuJoCo steps at the current controls."""
+        for _ in range(self.config.substeps):
+            mujoco.mj_step(self.model, self.data)
 
     def _update_success(self) -> None:
         if self._basket_mocap is not None:
@@ -298,14 +322,27 @@ class SimEnv:
             if self._streak >= tc.success_hold_steps:
                 self._success = True
 
+    def set_camera_mode(self, mode: str) -> None:
+        """How frames carry camera images from the next ``reset`` or ``step`` on (``CAMERA_MODES``, module
+        docstring): "recorded" (default), "every_frame" or "on_demand"."""
+        if mode not in CAMERA_MODES:
+            raise ValueError(f"sim {self.task}: field camera_mode: expected one of {CAMERA_MODES}, got {mode!r}")
+        self.camera_mode = mode
+
+    def camera_images(self) -> dict:
+        """``camera/depth`` and ``camera/rgb`` of the current state; the noise from the reset's stream
+        ("recorded") or from the frame's own generator (``camera_frame_rng``, the other modes)."""
+        rng = self._rng if self.camera_mode == "recorded" else camera_frame_rng(self._seed, self._steps)
+        depth, rgb = self.camera.render(self.data, rng)
+        return {"camera/depth": depth, "camera/rgb": rgb}
+
     def frame(self) -> dict:
-        """The current per-frame slices of the episode format."""
-        depth, rgb = self.camera.render(self.data, self._rng)
+        """The current per-frame slices of the episode format (camera mode "on_demand": without the camera's)."""
+        images = {} if self.camera_mode == "on_demand" else self.camera_images()
         t_depth, t_force, t_valid = self.tactile.read(self.data)
         return {
             "time": float(self._steps / self.fps),
-            "camera/depth": depth,
-            "camera/rgb": rgb,
+            **images,
             "tactile/depth": t_depth,
             "tactile/force": t_force,
             "tactile/valid": t_valid,
