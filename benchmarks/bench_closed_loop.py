@@ -120,16 +120,20 @@ def untrained_policy(task: str, profile: str = "cpu", seed: int = 0, stride: int
     return policy, oc
 
 
-def paths(widths: tuple[int, ...]) -> dict[str, dict]:
-    """Path name -> the RolloutConfig changes it runs with."""
-    out = {"before": {"camera_every_frame": True, "lockstep": 1}, "on_demand": {"lockstep": 1}}
+def paths(widths: tuple[int, ...], before: bool = True) -> dict[str, dict]:
+    """Path name -> the RolloutConfig changes it runs with (``before`` False: without the before path)."""
+    out = {"before": {"camera_every_frame": True, "lockstep": 1}} if before else {}
+    out["on_demand"] = {"lockstep": 1}
     out.update({f"lockstep{k}": {"lockstep": k} for k in widths if k > 1})
     return out
 
 
-def bench_task(task: str, widths: tuple[int, ...], rounds: int, horizon_s: float, profile: str = "cpu") -> dict:
-    """Every path of ``paths(widths)`` on ``task`` over ``rounds`` interleaved rounds (after one warm-up run
-    each): per round the CPU seconds per part, the total and the control steps; then min / median figures."""
+def bench_task(task: str, widths: tuple[int, ...], rounds: int, horizon_s: float, profile: str = "cpu",
+               placements: int = 5, per_placement: int = 2, before: bool = True) -> dict:
+    """Every path of ``paths(widths, before)`` on ``task`` (the first ``placements`` placements,
+    ``per_placement`` trials each) over ``rounds`` interleaved rounds (after one warm-up run each): per round
+    the CPU seconds per part, the total and the control steps; then min / median figures and the ratios to
+    the first path ("before", else "on_demand")."""
     import torch
 
     from policies.closed_loop import observation_builder, primary_placements
@@ -142,20 +146,23 @@ def bench_task(task: str, widths: tuple[int, ...], rounds: int, horizon_s: float
     policy, oc = untrained_policy(task, profile)
     timer = PartTimer()
     fps = SimConfig().for_task(task).fps
-    rc = RolloutConfig(placements=primary_placements(task)[:5], trials_per_placement=2, session_seeds=(0,),
+    rc = RolloutConfig(placements=primary_placements(task)[:placements], trials_per_placement=per_placement,
+                       session_seeds=(0,),
                        horizon_s=horizon_s, fps=fps, n_action_steps=policy.n_action_steps)
     n_trials = len(rc.placements) * rc.trials_per_placement
     pool = [instrument(SimEnv(task), timer) for _ in range(max(widths + (1,)))]
     build = timer.wrap("observation", observation_builder(oc))
     timed_policy = TimedPolicy(policy, timer)
-    todo = paths(widths)
+    todo = paths(widths, before)
 
-    def run(name: str) -> dict:
+    def run(name: str, warm_up: bool = False) -> dict:
         envs = iter(pool)
         timer.reset()
         t0, w0 = time.process_time(), time.perf_counter()
+        # a warm-up trial runs to its second replan (every batch size of the path traced, every cache filled)
+        horizon = (policy.n_action_steps + 1) / fps if warm_up else horizon_s
         logs = run_trials(lambda: next(envs), timed_policy, build, {"task": task},
-                          dataclasses.replace(rc, **todo[name]))
+                          dataclasses.replace(rc, horizon_s=horizon, **todo[name]))
         cpu, wall = time.process_time() - t0, time.perf_counter() - w0
         steps = int(len(logs) - logs["trial"].nunique())
         parts = dict(timer.seconds)
@@ -164,7 +171,7 @@ def bench_task(task: str, widths: tuple[int, ...], rounds: int, horizon_s: float
                 "success": int(logs.groupby("trial")["success"].first().sum())}
 
     for name in todo:  # warm-up: static camera casts, traced UNets of every batch size, caches
-        run(name)
+        run(name, warm_up=True)
     setup_s = time.perf_counter() - t_setup
     per_round: dict[str, list[dict]] = {name: [] for name in todo}
     names = list(todo)
@@ -184,11 +191,12 @@ def bench_task(task: str, widths: tuple[int, ...], rounds: int, horizon_s: float
             "part_ms_min": {p: min(v) for p, v in ms.items()},
             "wall_s_median": statistics.median(r["wall_s"] for r in runs),
         }
-    base = out["paths"]["before"]
+    base = out["paths"][names[0]]
+    out["baseline"] = names[0]
     for row in out["paths"].values():
         row["ratio_min_based"] = row["steps_per_core_s_max"] / base["steps_per_core_s_max"]
         row["ratio_median_based"] = row["steps_per_core_s_median"] / base["steps_per_core_s_median"]
-    lock = {k: v for k, v in out["paths"].items() if k != "before"}
+    lock = {k: v for k, v in out["paths"].items() if k != "before"}  # the paths with the camera on demand
     out["fastest"] = max(lock, key=lambda k: lock[k]["steps_per_core_s_median"])
     return out
 
@@ -217,17 +225,19 @@ def report(results: dict) -> None:
         print(f"  {t['task']} at {t['fps']:g} Hz, {t['trials']} trials x {t['horizon_s']:g} s "
               f"(untrained TACIT, every trial runs its horizon):")
         print("    " + f"{'path':<12}" + "".join(f"{p:>12}" for p in PARTS) + f"{'total':>10}{'steps/core-s':>14}"
-              + f"{'x before':>10}")
+              + f"{'x ' + t['baseline']:>12}")
         for name, r in t["paths"].items():
             parts = "".join(f"{r['part_ms_median'][p]:12.2f}" for p in PARTS)
             print(f"    {name:<12}{parts}{r['ms_per_step_median']:10.2f}{r['steps_per_core_s_median']:14.1f}"
-                  f"{r['ratio_median_based']:10.2f}  (min-based x{r['ratio_min_based']:.2f})")
+                  f"{r['ratio_median_based']:12.2f}  (min-based x{r['ratio_min_based']:.2f})")
         print(f"    fastest: {t['fastest']}")
 
 
-def run(tasks=("ball", "fruit"), widths=(2, 5, 10), rounds: int = 3, horizon_s: float = 4.0) -> dict:
+def run(tasks=("ball", "fruit"), widths=(5, 10), rounds: int = 3, horizon_s: float = 3.0, placements: int = 5,
+        per_placement: int = 2, before: bool = True) -> dict:
     results = {"cpu": cpu_summary(), "threads": 1, "widths": list(widths),
-               "tasks": [bench_task(t, tuple(widths), rounds, horizon_s) for t in tasks]}
+               "tasks": [bench_task(t, tuple(widths), rounds, horizon_s, placements=placements,
+                                    per_placement=per_placement, before=before) for t in tasks]}
     report(results)
     return results
 
@@ -250,14 +260,18 @@ def run_subprocess(**kwargs) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tasks", nargs="+", default=["ball", "fruit"])
-    ap.add_argument("--widths", nargs="+", type=int, default=[2, 5, 10], help="lockstep widths K > 1 to run")
+    ap.add_argument("--widths", nargs="+", type=int, default=[5, 10], help="lockstep widths K > 1 to run")
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--horizon-s", type=float, default=4.0)
+    ap.add_argument("--horizon-s", type=float, default=3.0)
+    ap.add_argument("--placements", type=int, default=5, help="the first N placements of the task")
+    ap.add_argument("--trials-per-placement", type=int, default=2)
+    ap.add_argument("--skip-before", action="store_true", help="without the before path (ratios to on_demand)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     if os.environ.get("OMP_NUM_THREADS") != "1":
         print("note: OMP_NUM_THREADS is not 1; the figures are per core only with one thread", file=sys.stderr)
-    res = run(tuple(args.tasks), tuple(args.widths), args.rounds, args.horizon_s)
+    res = run(tuple(args.tasks), tuple(args.widths), args.rounds, args.horizon_s, args.placements,
+              args.trials_per_placement, not args.skip_before)
     if args.json:
         args.json.write_text(json.dumps(res, indent=1))
     return 0

@@ -11,10 +11,10 @@ from pathlib import Path
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--only", choices=["sim", "labels", "policies"], action="append")
+    ap.add_argument("--only", choices=["sim", "labels", "policies", "closed_loop"], action="append")
     ap.add_argument("--json", type=Path, help="also write the figures as JSON here")
     args = ap.parse_args(argv)
-    which = args.only or ["sim", "labels", "policies"]
+    which = args.only or ["sim", "labels", "policies", "closed_loop"]
     results: dict = {}
     work = Path(tempfile.mkdtemp(prefix="tacit_bench_"))
     episodes: list[Path] = []
@@ -44,6 +44,12 @@ def main(argv: list[str] | None = None) -> int:
         from . import bench_policies
 
         results["policies"] = bench_policies.run(profile="cpu")
+    if "closed_loop" in which:
+        from . import bench_closed_loop
+
+        # closed-loop throughput before / after sensors on demand and lockstep, ball and fruit, in a child
+        # process with one thread (OMP_NUM_THREADS=1 must precede numpy and torch)
+        results["closed_loop"] = bench_closed_loop.run_subprocess()
     if args.json:
         args.json.write_text(json.dumps(results, indent=1, default=str))
     return 0

@@ -206,12 +206,14 @@ class VisuotactileDiffusionPolicy(nn.Module):
     def _inference_unet(self, traj: torch.Tensor, t: torch.Tensor, cond: torch.Tensor):
         """The UNet for DDIM sampling: in eval mode with ``trace_inference``, a TorchScript
         trace frozen with the current weights (same arithmetic, far less Python overhead per
-        call: about 2.4x faster per denoising step at batch 1 on CPU), cached per input shape;
-        otherwise the module itself. Cleared by ``train()`` and ``load_state_dict``."""
+        call: about 2.4x faster per denoising step at batch 1 on CPU), cached per input shape but the batch
+        size (the trace records the batch size as a size, not a constant: one trace serves the batches of
+        trials in lockstep, however many remain); otherwise the module itself. Cleared by ``train()`` and
+        ``load_state_dict``."""
         if self.training or not self.config.trace_inference:
             return self.unet
         cache = self.__dict__.setdefault("_traced", {})
-        key = (tuple(traj.shape), tuple(cond.shape), traj.dtype, str(traj.device))
+        key = (tuple(traj.shape[1:]), tuple(cond.shape[1:]), traj.dtype, str(traj.device))
         if key not in cache:
             with warnings.catch_warnings():  # tracer notes on shape checks: shapes are fixed per cache key
                 warnings.simplefilter("ignore")

@@ -318,3 +318,26 @@ def test_settings_plumb_the_lockstep_width():
     assert rollout_config(TacitSettings(), "ball").lockstep == TacitSettings().eval_lockstep
     assert RolloutConfig().lockstep == DEFAULT_LOCKSTEP
     assert rollout_config(TacitSettings(eval_lockstep=3), "fruit").lockstep == 3
+
+
+def test_one_traced_unet_serves_every_batch_size_and_per_sample_noise_matches_batch_one():
+    """A trace made at batch 4 samples batch 2 as the eager module does, and each sample of a batch drawn with
+    its own generator gets the actions it gets alone (within float reduction order)."""
+    from tests.policy_factories import identity_stats, make_batch
+
+    cfg = tiny_policy_config("tacit")
+    eager = VisuotactileDiffusionPolicy(dataclasses.replace(cfg, trace_inference=False)).eval()
+    eager.set_normalizer(identity_stats(cfg))
+    traced = VisuotactileDiffusionPolicy(cfg).eval()
+    traced.load_state_dict(eager.state_dict())
+    obs = make_batch(cfg, b=4)["obs"]
+    gens = lambda seeds: [torch.Generator().manual_seed(s) for s in seeds]  # noqa: E731
+    traced.predict_action(obs, generator=gens(range(4)))
+    two = {k: v[:2] for k, v in obs.items()}
+    a = traced.predict_action(two, generator=gens((7, 8)))["action"]
+    b = eager.predict_action(two, generator=gens((7, 8)))["action"]
+    assert len(traced.__dict__["_traced"]) == 1  # no second trace for the smaller batch
+    torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    for i, seed in enumerate((7, 8)):
+        alone = eager.predict_action({k: v[i:i + 1] for k, v in obs.items()}, generator=gens((seed,))[0])["action"]
+        torch.testing.assert_close(a[i:i + 1], alone, rtol=1e-5, atol=1e-6)

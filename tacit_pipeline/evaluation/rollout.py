@@ -18,6 +18,14 @@ frame. Diffusion noise is redrawn at every call: each trial owns a seeded
 policy names a ``generator`` parameter; otherwise the global torch RNG is seeded for the trial inside
 ``torch.random.fork_rng`` so the caller's RNG state is left untouched).
 
+Sensors on demand and lockstep (ours, for throughput; the logs do not change): with an env that has camera
+modes (``SimEnv.set_camera_mode``) the camera renders only the frames the policy reads, each frame's noise from
+its own generator, so the log equals the one of every frame rendered (``RolloutConfig.camera_every_frame``)
+bit for bit. ``run_lockstep`` steps ``RolloutConfig.lockstep`` trials together, each in its own env, and calls
+the policy once per replan on the batch of trials replanning at that step, each trial's noise drawn from its
+own generator (``policies.policy.initial_noise``), so a trial's log depends on its batch only through the float
+reduction order of the batched call; ``run_trial`` is the same loop with one trial.
+
 Early stop: once ``env.success()`` reports True the task criterion has held for its
 required consecutive steps, so trial-level success is decided and the remaining horizon
 cannot change it; with ``stop_on_success`` (default) the trial ends there. Metrics that
@@ -56,7 +64,7 @@ import torch
 from tacit_pipeline.common.protocol import PROTOCOL
 
 AXES = ("x", "y", "z")
-DEFAULT_LOCKSTEP = 8  # trials per lockstep loop: the fastest width measured (docs/performance.md)
+DEFAULT_LOCKSTEP = 10  # trials per lockstep loop: the fastest width measured (docs/performance.md)
 
 
 @dataclass(frozen=True)
