@@ -1,4 +1,4 @@
-"""Learning curves (issue 8): one training run per policy, snapshots at each budget, each evaluated closed loop."""
+"""Learning curves: one training run per policy, snapshots at each budget, each evaluated closed loop."""
 import dataclasses
 from pathlib import Path
 
@@ -10,7 +10,7 @@ from policies.config import ALL_POLICY_NAMES
 from policies.learning_curve import learning_curve
 from tacit_pipeline.common.figures import figure_png
 from tacit_pipeline.common.tasks import task_spec
-from tacit_pipeline.evaluation.report import plot_learning_curves, table_learning_curves
+from tacit_pipeline.evaluation.report.learning_curves import plot_learning_curves, table_learning_curves
 from tacit_pipeline.evaluation.rollout import RolloutConfig
 
 from .compute import GPU_POOL, GPU_STEP_TAGS
@@ -36,7 +36,8 @@ def curve_rollout_config(settings: TacitSettings, task: str) -> RolloutConfig:
     base = RolloutConfig(placements=primary_placements(task))
     return dataclasses.replace(base, horizon_s=settings.eval_horizon_s,
                                session_seeds=task_spec(task).eval_seeds[: settings.curve_sessions],
-                               trials_per_placement=settings.curve_trials_per_placement)
+                               trials_per_placement=settings.curve_trials_per_placement,
+                               lockstep=settings.eval_lockstep)
 
 
 def read_curves(settings: TacitSettings, task: str) -> pd.DataFrame | None:

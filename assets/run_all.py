@@ -133,6 +133,8 @@ FS_TIME_SLACK_S = 2.0  # a file's mtime may lag time.time() by the file system's
 def print_study(sp, settings, jobs: int) -> None:
     """``--list`` of the study plan: each step's command, its cells and estimate, what is skipped and
     why, and the estimated total with the measurements it uses."""
+    from policies.checkpoint import CHECKPOINT_NAME
+
     from .study_estimate import measurements_text, step_estimate, wall_seconds
     from .training import checkpoint_dir
 
@@ -145,7 +147,7 @@ def print_study(sp, settings, jobs: int) -> None:
             trained = False
             if part and "|" in part:
                 policy, seed = part.split("|")
-                trained = (checkpoint_dir(settings, sel.split("/")[0], policy, int(seed)) / "checkpoint.pt").exists()
+                trained = (checkpoint_dir(settings, sel.split("/")[0], policy, int(seed)) / CHECKPOINT_NAME).exists()
             est = step_estimate(settings, (sel, part), trained=trained)
             cells = [c for s in sp.steps if s.step == (sel, part) for c in s.cells]
             tables = "; ".join(f"{c.split} for {', '.join(c.parts)}" for c in cells)

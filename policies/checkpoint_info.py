@@ -12,7 +12,7 @@ UNKNOWN = "unknown"
 
 def settings_record(knobs: dict, step: int, observation: dict | None) -> dict:
     """The settings a checkpoint's closed-loop results depend on, from its training identity's
-    ``knobs`` (``policies.train.identity_knobs``), the ``step`` it was saved at and its
+    ``knobs`` (``policies.checkpoint.identity_knobs``), the ``step`` it was saved at and its
     ``observation`` record (``labels.observation.observation_record``, as the training set stores
     it): ``profile``, ``budget_steps``, ``schedule_steps`` (its LR schedule's horizon,
     ``TrainConfig.schedule_steps``), ``lr_schedule`` and digests of the knobs and of the
@@ -49,6 +49,6 @@ def planned_settings(cfg: TrainConfig, observation: dict | None) -> dict:
     """``settings_record`` of the checkpoint that training with ``cfg`` to its budget writes
     (``train.train`` saves its last checkpoint at ``cfg.total_steps``) from a training set built with
     the ``observation`` record, without training: what a finished run's stored summary records."""
-    from policies.train import identity_knobs
+    from policies.checkpoint import identity_knobs
 
     return settings_record(identity_knobs(cfg.validate()), cfg.total_steps, observation)

@@ -33,7 +33,22 @@ def conditioning(z_obs: torch.Tensor, attention_features: list[torch.Tensor]) ->
     return torch.cat([z_obs, *attention_features], dim=-1)
 
 
+def initial_noise(shape: tuple[int, ...], generator, like: torch.Tensor) -> torch.Tensor:
+    """The DDIM start x_T ~ N(0, I) of shape (B, ...): from one generator (or the global RNG) for the whole
+    batch, or from a list of B generators, sample i's noise drawn from generator i alone (as it would be at
+    batch 1), so a sample does not depend on the batch it shares."""
+    if not isinstance(generator, (list, tuple)):
+        return torch.randn(shape, generator=generator, device=like.device, dtype=like.dtype)
+    if len(generator) != shape[0]:
+        raise ValueError(f"policy sampling: generator: expected one per sample ({shape[0]}), got {len(generator)}")
+    return torch.cat([torch.randn((1, *shape[1:]), generator=g, device=like.device, dtype=like.dtype)
+                      for g in generator])
+
+
 class VisuotactileDiffusionPolicy(nn.Module):
+    # predict_action takes a list of generators, one per batch sample (rollout.run_lockstep batches trials)
+    per_sample_generators = True
+
     def __init__(self, config: PolicyConfig):
         super().__init__()
         self.config = config.validate()
@@ -191,12 +206,14 @@ class VisuotactileDiffusionPolicy(nn.Module):
     def _inference_unet(self, traj: torch.Tensor, t: torch.Tensor, cond: torch.Tensor):
         """The UNet for DDIM sampling: in eval mode with ``trace_inference``, a TorchScript
         trace frozen with the current weights (same arithmetic, far less Python overhead per
-        call: about 2.4x faster per denoising step at batch 1 on CPU), cached per input shape;
-        otherwise the module itself. Cleared by ``train()`` and ``load_state_dict``."""
+        call: about 2.4x faster per denoising step at batch 1 on CPU), cached per input shape but the batch
+        size (the trace records the batch size as a size, not a constant: one trace serves the batches of
+        trials in lockstep, however many remain); otherwise the module itself. Cleared by ``train()`` and
+        ``load_state_dict``."""
         if self.training or not self.config.trace_inference:
             return self.unet
         cache = self.__dict__.setdefault("_traced", {})
-        key = (tuple(traj.shape), tuple(cond.shape), traj.dtype, str(traj.device))
+        key = (tuple(traj.shape[1:]), tuple(cond.shape[1:]), traj.dtype, str(traj.device))
         if key not in cache:
             with warnings.catch_warnings():  # tracer notes on shape checks: shapes are fixed per cache key
                 warnings.simplefilter("ignore")
@@ -217,12 +234,14 @@ class VisuotactileDiffusionPolicy(nn.Module):
         return torch.stack([h["weights"][:, :c.n_camera] for h in heads], dim=1)
 
     @torch.no_grad()
-    def predict_action(self, obs: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        """DDIM sampling (10 steps) of the 20-step action chunk, returned in original units."""
+    def predict_action(self, obs: dict, generator: torch.Generator | list[torch.Generator] | None = None
+                       ) -> dict[str, torch.Tensor]:
+        """DDIM sampling (10 steps) of the 20-step action chunk, returned in original units. ``generator``: one
+        for the batch, or one per sample (``initial_noise``; DDIM at eta 0 draws no further noise)."""
         c = self.config
         cond, heads = self.encode(obs)
         b = cond.shape[0]
-        traj = torch.randn((b, c.horizon, c.action_dim), generator=generator, device=cond.device, dtype=cond.dtype)
+        traj = initial_noise((b, c.horizon, c.action_dim), generator, cond)
         self.scheduler.set_timesteps(c.num_inference_steps, device=cond.device)
         unet = self._inference_unet(traj, self.scheduler.timesteps[0], cond)
         for t in self.scheduler.timesteps:

@@ -25,7 +25,7 @@ from assets.study_estimate import MEASURED, step_estimate, wall_seconds
 from tacit_pipeline.common.protocol import PROTOCOL
 from tacit_pipeline.common.tasks import task_names
 from tacit_pipeline.evaluation import trial_store as ts
-from tacit_pipeline.evaluation.report import ReportConfig
+from tacit_pipeline.evaluation.report.config import ReportConfig
 from tacit_pipeline.sim.tasks import HELDOUT
 from tests.group_runs import backfill_episodes, group_defs, run_job, tiny_settings
 

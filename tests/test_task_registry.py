@@ -27,9 +27,13 @@ from assets.resources import TacitSettings
 from policies.closed_loop import primary_placements
 from tacit_pipeline.common import tasks as reg
 from tacit_pipeline.episodes.validate import ValidationConfig
-from tacit_pipeline.evaluation import report as rp
 from tacit_pipeline.evaluation import trial_store as ts
 from tacit_pipeline.evaluation.metrics import EvalConfig
+from tacit_pipeline.evaluation.report.config import ReportConfig
+from tacit_pipeline.evaluation.report.paper_tables import table_heldout, table_reach_success, table_sim_success
+from tacit_pipeline.evaluation.report.render import render_report
+from tacit_pipeline.evaluation.report.stage_tables import table_stages
+from tacit_pipeline.evaluation.report.views import _summary
 from tacit_pipeline.labels.contact import EventConfig, task_event_config
 from tacit_pipeline.sim.camera import CameraConfig
 from tacit_pipeline.sim.config import SimConfig
@@ -75,9 +79,9 @@ def test_the_builtin_entries_hold_the_papers_design():
     assert ValidationConfig().expected_fps == (20.0, 30.0)
     assert [reg.task_spec(t).arms for t in reg.task_names()] == [1, 1, 1, 1, 1, 2]
     assert all(reg.task_spec(t).eval_seeds == (0, 1, 42) for t in reg.task_names())
-    assert [rp.benchmark_label(t) for t in reg.task_names(benchmark=True)] == [
+    assert [reg.benchmark_label(t) for t in reg.task_names(benchmark=True)] == [
         "Fruit placement", "Peg insertion", "Cube stack", "Bimanual handover"]
-    assert [rp.task_label(t) for t in reg.task_names()] == ["Ball", "Peg", "Fruit", "Peg grid", "Cube", "Handover"]
+    assert [reg.task_label(t) for t in reg.task_names()] == ["Ball", "Peg", "Fruit", "Peg grid", "Cube", "Handover"]
 
 
 @pytest.mark.parametrize("task", reg.task_names())
@@ -158,19 +162,19 @@ def test_a_registered_task_is_in_the_rollout_design_and_the_simulator(toys):
 def test_a_registered_task_is_in_the_report_tables(toys, tmp_path):
     log = pd.DataFrame(block("toy_ball", "tacit", 1, 10, 9, 4) + block("toy_grid", "tacit", 1, 10, 10, 3)
                        + block("toy_grid", "a1_dp3", 1, 4, 4, 1, n_moved=2, split="heldout", placements=range(4)))
-    cfg = rp.ReportConfig(eval=EvalConfig(n_resamples=50))  # built after registration: the registry's tasks
+    cfg = ReportConfig(eval=EvalConfig(n_resamples=50))  # built after registration: the registry's tasks
     assert "toy_ball" in cfg.tasks and "toy_grid" in cfg.sim_tasks and dict(cfg.sim_stage_measures)["toy_grid"]
-    s = rp._summary(log, cfg)
-    t2 = rp.table_reach_success(s, cfg)
+    s = _summary(log, cfg)
+    t2 = table_reach_success(s, cfg)
     assert t2.loc["TACIT", "Toy ball reach"] == "9/10" and t2.loc["TACIT", "Toy ball success"] == "4/10"
     assert t2.loc["TACIT", "Ball reach"] == "—"
-    t4 = rp.table_sim_success(s, cfg)
+    t4 = table_sim_success(s, cfg)
     assert list(t4.index)[-1] == "Toy peg insertion" and t4.loc["Toy peg insertion", "TACIT"].endswith("(3/10)")
-    t5 = rp.table_heldout(s, cfg, tasks=("toy_grid",), measures=cfg.sim_stage_measures)
+    t5 = table_heldout(s, cfg, tasks=("toy_grid",), measures=cfg.sim_stage_measures)
     assert t5.loc["Toy grid moved", "A1 DP3"] == "2/4"
-    stage_rows = list(rp.table_stages(s, "toy_ball", cfg).index)  # ball's stages, ball's "placed"
+    stage_rows = list(table_stages(s, "toy_ball", cfg).index)  # ball's stages, ball's "placed"
     assert stage_rows[0] == "reached" and "placed" in stage_rows and "over the basket" in stage_rows
-    md = rp.render_report(log, None, tmp_path, cfg)["markdown"]
+    md = render_report(log, None, tmp_path, cfg)["markdown"]
     assert "Toy peg insertion" in md and "Toy ball reach" in md
 
 
