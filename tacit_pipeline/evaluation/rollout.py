@@ -43,7 +43,7 @@ policies without attention), the trial-level ``success`` and the trial's ``horiz
 the stage rules (``_truth_row``; never a policy input): ``hand_contact`` (arm 0's hand touching a movable
 object, ``env.hand_contacts()``; two-arm: ``hand_contact_arm1`` too), ``obj_speed`` (the largest object
 speed, the env's quasi-static input) and ``obj_qw/qx/qy/qz`` (``obj1_q*``), the objects' orientations. Every
-task has stage metrics (``sim.tasks.stage_metrics``: ball, peg, fruit, cube, peg_grid, handover): one bool
+task has stage metrics (``sim.stages.stage_metrics``: ball, peg, fruit, cube, peg_grid, handover): one bool
 column ``stage_<name>`` per stage, the stage reached by that step, computed once the trial ends from the
 logged rows alone (``log_stage_columns``: the object poses, hand contacts, ``tactile_now`` and ``obj_speed``,
 and for handover the reset's ``env.basket_xy()``). Success is the env's own rule (``env.success()``: the task's
@@ -65,6 +65,8 @@ import pandas as pd
 import torch
 
 from tacit_pipeline.common.protocol import PROTOCOL
+from tacit_pipeline.common.tasks import EVAL_SEEDS, ROBOT_RATE
+from tacit_pipeline.sim.families import BIMANUAL_TASKS, SINGLE_TASKS
 
 AXES = ("x", "y", "z")
 DEFAULT_LOCKSTEP = 10  # trials per lockstep loop: the fastest width measured (docs/performance.md)
@@ -75,13 +77,13 @@ class RolloutConfig:
     """Closed-loop protocol (paper §IV-C, §IV-D; "ours" where the paper leaves it open)."""
 
     horizon_s: float = PROTOCOL.horizon_s  # policy-execution horizon (paper)
-    fps: float = 20.0  # control rate (paper: hardware 20 Hz)
+    fps: float = ROBOT_RATE.control_hz  # control rate (paper: hardware 20 Hz; closed loop: the task's own)
     # executed actions per policy call before replanning; None: the policy's own (its ``n_action_steps``
     # attribute; closed-loop evaluation passes the checkpoint's)
     n_action_steps: int | None = None
     placements: tuple[int, ...] = (0, 1, 2, 3, 4)  # evaluated placement regions (paper: five)
     trials_per_placement: int = 2  # per session (paper)
-    session_seeds: tuple[int, ...] = (0, 1, 42)  # one per session (paper's evaluation seeds)
+    session_seeds: tuple[int, ...] = EVAL_SEEDS  # one per session (paper's evaluation seeds)
     active_depth: float = PROTOCOL.active_depth  # m, taxel activation depth (closed loop: the checkpoint's)
     sensed_tips: tuple[int, ...] = (0, 1, 2)  # fingertip_poses rows of thumb, index, middle
     stop_on_success: bool = True  # end the trial once success is decided (ours)
@@ -200,7 +202,7 @@ def _truth_row(env, pose: np.ndarray | None) -> dict:
 
 
 def _has_stages(env) -> bool:
-    from tacit_pipeline.sim.tasks import TASK_STAGES
+    from tacit_pipeline.sim.stages import TASK_STAGES
 
     return getattr(env, "task", None) in TASK_STAGES and all(
         callable(getattr(env, m, None)) for m in ("object_poses", "hand_contacts", "object_speed"))
@@ -221,8 +223,6 @@ def log_stage_columns(task: str, log: pd.DataFrame, task_config, basket_xy=None)
     """``stage_columns`` of one trial from its log rows alone (step order): the object poses (``log_objects``),
     the hand contacts ``hand_contact`` [``hand_contact_arm1``], ``tactile_now`` and ``obj_speed``; handover
     also takes the reset's ``basket_xy``."""
-    from tacit_pipeline.sim.tasks import BIMANUAL_TASKS, SINGLE_TASKS
-
     cols = ["hand_contact"] + (["hand_contact_arm1"] if task in BIMANUAL_TASKS else [])
     cols += ["tactile_now", "obj_speed"] if task in SINGLE_TASKS else []
     missing = [c for c in cols if c not in log]
@@ -239,13 +239,13 @@ def log_stage_columns(task: str, log: pd.DataFrame, task_config, basket_xy=None)
 def stage_columns(task: str, objects: np.ndarray, task_config, contacts=None,
                   basket_xy=None, tactile=None, speeds=None) -> dict[str, np.ndarray]:
     """Per-step ``stage_<name>`` flags (T,) of a trajectory ``objects`` (T, K, 7): True from the first
-    step ``t`` where ``sim.tasks.stage_metrics(task, objects[: t + 1], task_config)[name]`` holds (handover:
+    step ``t`` where ``sim.stages.stage_metrics(task, objects[: t + 1], task_config)[name]`` holds (handover:
     with ``contacts[: t + 1]``, the per-step per-hand jug contacts (T, 2), and the reset's ``basket_xy``). The
     stage metrics are "reached at some frame" measures (a longer prefix never un-reaches one), so the first
     step is found by bisection over prefixes (O(T log T), not a metric call per step). Ball and peg
-    (``sim.tasks.stage_frames``, with ``contacts`` (T,) or (T, 1), ``tactile`` (T,) and ``speeds`` (T,)) give
+    (``sim.stages.stage_frames``, with ``contacts`` (T,) or (T, 1), ``tactile`` (T,) and ``speeds`` (T,)) give
     their per-step flags directly."""
-    from tacit_pipeline.sim.tasks import SINGLE_TASKS, stage_frames, stage_metrics
+    from tacit_pipeline.sim.stages import stage_frames, stage_metrics
 
     if task in SINGLE_TASKS:
         flags = stage_frames(task, objects, task_config, contacts=contacts, tactile=tactile, speeds=speeds)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from tacit_pipeline.common.tasks import EVAL_SEEDS, task_label, task_names, task_scene
 from tacit_pipeline.evaluation.metrics import EvalConfig
 
 MISSING = "—"
@@ -16,28 +17,30 @@ POLICY_LABELS = {
     "tacit": "TACIT",
     "tacit_oracle": "TACIT oracle (true object position)",
 }
-MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",
+MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",  # (scene family, measure) or measure
                   "reach": "reached", "moved": "moved", "success": "success",
                   # stage metrics of the simulation benchmark (Table V): per-trial ``stage_*`` flags of the log
                   ("fruit", "stage_orange_lifted"): "orange lifted", ("fruit", "stage_lime_lifted"): "lime lifted",
                   ("cube", "stage_cube1_lift_or_stack"): "lift 1 or stack", ("cube", "stage_cube1_stack"): "stack 1",
                   ("cube", "stage_cube2_lift_or_stack"): "lift 2 or stack",
-                  # ball and peg stages (sim.tasks.BALL_STAGES, PEG_STAGES), handover's and peg_grid's
+                  # ball and peg stages (sim.stages.BALL_STAGES, PEG_STAGES), handover's and peg_grid's
                   "stage_touched": "touched", "stage_grasped": "grasped", "stage_lifted": "lifted",
                   "stage_over_basket": "over the basket", "stage_released_inside": "released inside",
                   "stage_placed": "placed", "stage_moved": "moved", "stage_above_hole": "above the hole",
                   "stage_inserted": "inserted", "stage_peg_moved": "peg moved", "stage_jug_lifted": "jug lifted",
                   "stage_transferred": "transferred", "stage_in_basket": "in basket"}
-TASK_NAMES = {"peg_grid": "Peg grid"}  # a task's name at the head of a table row; others: the capitalised key
-SIM_TASK_LABELS = {"fruit": "Fruit placement", "peg_grid": "Peg insertion", "cube": "Cube stack",
-                   "handover": "Bimanual handover"}
+# Table V's held-out stage metrics per scene family (the summary's "moved" is peg_grid's displacement)
+SIM_STAGE_MEASURES = {"fruit": ("stage_orange_lifted", "stage_lime_lifted"),
+                      "cube": ("stage_cube1_lift_or_stack", "stage_cube1_stack", "stage_cube2_lift_or_stack"),
+                      "peg_grid": ("moved",)}
 
 
 @dataclass(frozen=True)
 class ReportConfig:
     """What the report shows (paper §IV-C/§V; our defaults where the paper is silent)."""
 
-    tasks: tuple[str, ...] = ("ball", "peg")  # shown even when absent (as "—"); others appended
+    # the robot-like tasks of the registry (common.tasks): shown even when absent (as "—"); others appended
+    tasks: tuple[str, ...] = field(default_factory=lambda: task_names(benchmark=False))
     primary_seed: int = 1  # the primary tables retain training seed 1 (paper §IV-C)
     seeds: tuple[int, ...] = (1, 2, 3)  # Table VI order
     main_policies: tuple[str, ...] = ("a1_dp3", "a2_vt_fusion", "tacit")
@@ -52,13 +55,11 @@ class ReportConfig:
     heldout_measures: tuple[str, ...] = ("reach", "moved", "success")
     # the simulation benchmark (§IV "Simulation", Tables IV and V): its tasks in the paper's row order, the
     # evaluation seeds whose success rates Table IV averages, and the held-out stage metrics of Table V
-    sim_tasks: tuple[str, ...] = ("fruit", "peg_grid", "cube", "handover")
-    eval_seeds: tuple[int, ...] = (0, 1, 42)
-    sim_stage_measures: tuple[tuple[str, tuple[str, ...]], ...] = (
-        ("fruit", ("stage_orange_lifted", "stage_lime_lifted")),
-        ("cube", ("stage_cube1_lift_or_stack", "stage_cube1_stack", "stage_cube2_lift_or_stack")),
-        ("peg_grid", ("moved",)),
-    )
+    sim_tasks: tuple[str, ...] = field(default_factory=lambda: task_names(benchmark=True))
+    eval_seeds: tuple[int, ...] = EVAL_SEEDS
+    sim_stage_measures: tuple[tuple[str, tuple[str, ...]], ...] = field(default_factory=lambda: tuple(
+        (t, SIM_STAGE_MEASURES[task_scene(t)]) for t in task_names(benchmark=True)
+        if task_scene(t) in SIM_STAGE_MEASURES))
     primary_split: str = "primary"
     heldout_split: str = "heldout"
     rings_m: tuple[float, ...] = (0.150, 0.300)  # offset-figure reference rings (paper Fig. 4b)
@@ -74,8 +75,8 @@ def _label(policy: str) -> str:
 
 
 def _task_name(task: str) -> str:
-    return TASK_NAMES.get(task, task.capitalize())
+    return task_label(task)
 
 
 def _measure_label(task: str, measure: str) -> str:
-    return f"{_task_name(task)} {MEASURE_LABELS.get((task, measure), MEASURE_LABELS.get(measure, measure))}"
+    return f"{_task_name(task)} {MEASURE_LABELS.get((task_scene(task), measure), MEASURE_LABELS.get(measure, measure))}"

@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from tacit_pipeline.common.tasks import benchmark_label
 from tacit_pipeline.evaluation.report.config import (
     MISSING,
-    SIM_TASK_LABELS,
     ReportConfig,
     _label,
     _measure_label,
@@ -147,7 +147,7 @@ def table_sim_success(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig())
             per_seed = g.groupby(_eval_seed_column(g))["success"].agg(["sum", "count"])
             row.append(seed_rates_cell(per_seed["sum"].astype(int).tolist(), per_seed["count"].tolist()))
         rows.append(row)
-    return pd.DataFrame(rows, index=pd.Index([SIM_TASK_LABELS.get(t, t) for t in cfg.sim_tasks], name="Task"),
+    return pd.DataFrame(rows, index=pd.Index([benchmark_label(t) for t in cfg.sim_tasks], name="Task"),
                         columns=[_label(p) for p in cfg.main_policies])
 
 

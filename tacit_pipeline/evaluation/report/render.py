@@ -171,8 +171,8 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         if name == "table4_sim_success":
             design = sim_design_lines(summary, cfg)
             md += (["Design of these runs:", ""] + [f"- {line}" for line in design] + [""] if design else
-                   ["No simulation-benchmark task was run (design: seeds 0, 1, 42, each traversing the placement "
-                    "set; the paper's is three sweeps per seed).", ""])
+                   [f"No simulation-benchmark task was run (design: seeds {', '.join(map(str, cfg.eval_seeds))}, each "
+                    "traversing the placement set; the paper's is three sweeps per seed).", ""])
 
     if sources is not None:
         tab = table_sources(sources)

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import pandas as pd
 
+from tacit_pipeline.common.tasks import benchmark_label
 from tacit_pipeline.evaluation.report.config import (
     MISSING,
-    SIM_TASK_LABELS,
     ReportConfig,
     _label,
     _measure_label,
@@ -104,7 +104,7 @@ def mark_shadowed(name: str, tab: pd.DataFrame, cells, cfg: ReportConfig = Repor
                 mark(f"{task} {lab} seed {seed}", col)
         elif split == cfg.primary_split and primary:
             cells_of = {"table2_reach_success": [(lab, f"{_task_name(task)} {m}") for m in ("reach", "success")],
-                        "table4_sim_success": [(SIM_TASK_LABELS.get(task, task), lab)],
+                        "table4_sim_success": [(benchmark_label(task), lab)],
                         "table3_slopes": [(f"{task} {a}", lab) for a in cfg.eval.slope_axes],
                         "table_approach": [(f"{task} {lab}", c) for c in t.columns]}
             for row, col in cells_of.get(name, []):

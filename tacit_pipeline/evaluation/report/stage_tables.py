@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import pandas as pd
 
+from tacit_pipeline.common.tasks import task_scene
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation.failures import FAILURE_CATEGORIES
 from tacit_pipeline.evaluation.report.config import MEASURE_LABELS, MISSING, ReportConfig, _label, _measure_label
 from tacit_pipeline.evaluation.report.views import _cell, _measures, _split, _tasks
 from tacit_pipeline.evaluation.statistics import fisher_exact_p, wilson_interval
+from tacit_pipeline.sim.stages import STAGE_CHAINS, SUCCESS_STAGES, TASK_STAGES
 
 # the paper's failure categories (failures.failure_category) as the failure table heads them; "{done}" is the task's
 # completion verb (TASK_DONE)
@@ -19,7 +21,7 @@ CATEGORY_LABELS = {"wrong_location": "Wrong location (pre-arrival)", "not_secure
                    "not_completed": "Secured, not {done}", "out_of_time_holding": "Out of time, still holding",
                    "unstaged": "Post-arrival, stages not logged"}
 TASK_DONE = {"ball": "placed", "peg": "inserted", "peg_grid": "inserted", "fruit": "placed", "cube": "stacked",
-             "handover": "placed"}
+             "handover": "placed"}  # by scene family
 
 
 def count_cell(k: int, n: int, cfg: ReportConfig = ReportConfig()) -> str:
@@ -53,12 +55,8 @@ def _count_row(counts: dict[str, tuple[int, int] | None], reference: str, others
 
 
 def _stage_measures(task: str) -> list[str]:
-    """A task's stage-table rows: reach, its stages (``sim.tasks.TASK_STAGES``), and success where no stage is
+    """A task's stage-table rows: reach, its stages (``sim.stages.TASK_STAGES``), and success where no stage is
     the success rule itself (ball's placed, peg's inserted)."""
-    # imported on use: sim.tasks loads MuJoCo's scene builders, a heavy import the tables need only for these
-    # stage names
-    from tacit_pipeline.sim.tasks import SUCCESS_STAGES, TASK_STAGES
-
     stages = [f"{ev.STAGE_PREFIX}{n}" for n in TASK_STAGES.get(task, ())]
     return ["reach"] + stages + ([] if task in SUCCESS_STAGES else ["success"])
 
@@ -70,8 +68,6 @@ def table_stages(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportCon
     95 % interval, and the two-sided Fisher exact p of the reference policy (TACIT) against each baseline. A
     policy without trials, or a log without the stage, renders "—" (the success stage, placed / inserted, is
     the success rule itself: a log without it counts the trial's ``success``)."""
-    from tacit_pipeline.sim.tasks import SUCCESS_STAGES  # on use: sim.tasks loads MuJoCo (see _stage_measures)
-
     s = _split(summary, split or cfg.primary_split, cfg)
     s = s[(s["task"] == task) & (s["seed"] == cfg.primary_seed)] if not s.empty else s
     base = [p for p in cfg.main_policies if p != cfg.reference_policy]
@@ -84,7 +80,7 @@ def table_stages(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportCon
         groups = {p: s[s["policy"] == p] if not s.empty else s for p in cfg.main_policies}
         counts = {p: _counts(g, m) or (_counts(g, "success") if m == done else None) for p, g in groups.items()}
         rows.append(_count_row(counts, cfg.reference_policy, base, cfg))
-        index.append(MEASURE_LABELS.get((task, m), MEASURE_LABELS.get(m, m)))
+        index.append(MEASURE_LABELS.get((task_scene(task), m), MEASURE_LABELS.get(m, m)))
     return pd.DataFrame(rows, index=pd.Index(index, name="Stage"), columns=cols)
 
 
@@ -92,19 +88,18 @@ def table_failures(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportC
                    split: str | None = None) -> pd.DataFrame:
     """Failure table of one task (ours, the paper's categories from the stages): per main policy on ``split``
     (default primary) at seed ``primary_seed``, the trials, the successes, the failed trials by the last stage
-    of the task's chain they reached (``sim.tasks.STAGE_CHAINS``, less the success stage; "none": not even the
+    of the task's chain they reached (``sim.stages.STAGE_CHAINS``, less the success stage; "none": not even the
     first) and by category
     (``failures.failure_category``: wrong location = pre-arrival; reached, not secured; secured, not placed /
     inserted; out of time while still holding). Trials whose logs lack the stages count under "stages not
     logged" (a column shown only when some trial needs it)."""
-    from tacit_pipeline.sim.tasks import STAGE_CHAINS, SUCCESS_STAGES  # on use: sim.tasks loads MuJoCo
-
     s = _split(summary, split or cfg.primary_split, cfg)
     s = s[(s["task"] == task) & (s["seed"] == cfg.primary_seed)] if not s.empty else s
     # a failed trial never reaches the stage that is the success rule itself (ball's placed, peg's inserted)
     chain = ["none"] + [c for c in STAGE_CHAINS.get(task, ()) if c != SUCCESS_STAGES.get(task)]
     last_cols = [f"Last: {MEASURE_LABELS.get(f'{ev.STAGE_PREFIX}{c}', c)}" for c in chain] + ["Last: not logged"]
-    cat_cols = [CATEGORY_LABELS[c].format(done=TASK_DONE.get(task, "completed")) for c in FAILURE_CATEGORIES]
+    done = TASK_DONE.get(task_scene(task), "completed")
+    cat_cols = [CATEGORY_LABELS[c].format(done=done) for c in FAILURE_CATEGORIES]
     cols = ["Trials", "Success"] + last_cols + cat_cols
     rows = []
     for p in cfg.main_policies:
