@@ -4,8 +4,9 @@ The same trials (one evaluation session of the paper's design: placements 0-4, t
 noise seeds of ``rollout.trial_seed``) are run by each path below, side by side in one process, rounds
 interleaved (the paths' order alternating between rounds), one thread (``OMP_NUM_THREADS=1``, torch 1 thread):
 
-  before        - the camera rendered at every control step, one trial at a time (``RolloutConfig``
-                  ``camera_every_frame=True, lockstep=1``): the loop before sensors on demand and lockstep;
+  before        - the camera rendered at every control step from the reset's one noise stream, one trial at
+                  a time (``RolloutConfig(camera="recorded", lockstep=1)``): the loop before sensors on demand
+                  and lockstep, its logs those of that loop bit for bit;
   on_demand     - the camera rendered only on the frames the policy reads (``lockstep=1``);
   lockstep<K>   - on demand, and K trials stepped together, one policy call per replan on their batch.
 
@@ -122,7 +123,7 @@ def untrained_policy(task: str, profile: str = "cpu", seed: int = 0, stride: int
 
 def paths(widths: tuple[int, ...], before: bool = True) -> dict[str, dict]:
     """Path name -> the RolloutConfig changes it runs with (``before`` False: without the before path)."""
-    out = {"before": {"camera_every_frame": True, "lockstep": 1}} if before else {}
+    out = {"before": {"camera": "recorded", "lockstep": 1}} if before else {}
     out["on_demand"] = {"lockstep": 1}
     out.update({f"lockstep{k}": {"lockstep": k} for k in widths if k > 1})
     return out

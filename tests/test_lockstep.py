@@ -207,9 +207,13 @@ def tiny_policy(task: str, env: SimEnv) -> tuple[VisuotactileDiffusionPolicy, Ob
 
 
 def sim_trials(task: str, horizon_s: float, placements, trials_per_placement: int = 1, renders: list | None = None,
-               **changes) -> pd.DataFrame:
+               heldout: bool = False, **changes) -> pd.DataFrame:
+    from policies.closed_loop import HeldoutEnv
+
     def make():
         env = SimEnv(task, small_camera())
+        if heldout:  # the closed loop's held-out split: placement i resets at HELDOUT[task][i]
+            return HeldoutEnv(env, task)
         if renders is not None:  # count the camera renders
             render = env.camera.render
             env.camera.render = lambda *a, **k: (renders.append(1), render(*a, **k))[1]
@@ -232,7 +236,7 @@ def assert_logs_close(a: pd.DataFrame, b: pd.DataFrame) -> None:
 
 def test_camera_on_demand_gives_the_every_frame_log_bit_for_bit_with_a_tenth_of_the_renders():
     every, demand = [], []
-    a = sim_trials("ball", 2.0, (0, 3), renders=every, camera_every_frame=True, lockstep=1)
+    a = sim_trials("ball", 2.0, (0, 3), renders=every, camera="every_frame", lockstep=1)
     b = sim_trials("ball", 2.0, (0, 3), renders=demand, lockstep=1)
     pd.testing.assert_frame_equal(a, b)  # poses, tactile flags, attention: bit-identical
     assert len(every) == len(a)  # every logged frame rendered
@@ -246,6 +250,14 @@ def test_ball_trials_alone_and_in_lockstep_agree():
     sa, sb = ev.summarise_trials(alone), ev.summarise_trials(together)
     assert sa["success"].tolist() == sb["success"].tolist() and sa["reach"].tolist() == sb["reach"].tolist()
     assert alone.groupby("trial")["palm_x"].std().gt(1e-4).all()  # the arm moved: the comparison is not vacuous
+
+
+def test_heldout_trials_in_lockstep_through_the_closed_loop_wrapper():
+    alone = sim_trials("ball", 1.0, (0, 1, 2), heldout=True, lockstep=1)
+    together = sim_trials("ball", 1.0, (0, 1, 2), heldout=True, lockstep=3)
+    assert_logs_close(alone, together)
+    plain = sim_trials("ball", 1.0, (0,), lockstep=1)
+    assert not np.isclose(plain["obj_x"].iloc[0], alone["obj_x"].iloc[0])  # held-out placement 0 is elsewhere
 
 
 @pytest.mark.parametrize("task", ["handover", "fruit"])
@@ -341,3 +353,28 @@ def test_one_traced_unet_serves_every_batch_size_and_per_sample_noise_matches_ba
     for i, seed in enumerate((7, 8)):
         alone = eager.predict_action({k: v[i:i + 1] for k, v in obs.items()}, generator=gens((seed,))[0])["action"]
         torch.testing.assert_close(a[i:i + 1], alone, rtol=1e-5, atol=1e-6)
+
+
+def test_a_recorded_camera_run_sees_the_demonstration_s_first_image():
+    """camera "recorded" (the loop before sensors on demand, and the demonstration-start diagnostic's default)
+    renders as a demonstration does: reset to a demonstration's placement and seed, its first image is the
+    demonstration's, noise included; on demand, frame 0's noise is its own."""
+    from tacit_pipeline.evaluation.demo_start import DemoStartConfig
+    from tacit_pipeline.sim.expert import generate_demo
+
+    ep = generate_demo("ball", 1, 4, small_camera())
+    env = SimEnv("ball", small_camera())
+    policy, oc = tiny_policy("ball", env)
+    assert DemoStartConfig().rollout.camera == "recorded"
+    seen = {}
+    for camera in ("recorded", "on_demand"):
+        def build(frame, calib, camera=camera):
+            seen.setdefault(camera, frame["camera/depth"])
+            return observation_from_frame(frame, calib, oc)
+
+        run_trial(env, policy.predict_action, build, 1, 4, {}, RolloutConfig(horizon_s=0.2, fps=env.fps,
+                                                                              camera=camera))
+    np.testing.assert_array_equal(seen["recorded"], ep.depth[0])
+    assert not np.array_equal(seen["on_demand"], ep.depth[0])
+    with pytest.raises(ValueError, match="field 'camera'"):
+        run_trial(env, policy.predict_action, build, 1, 4, {}, RolloutConfig(horizon_s=0.2, camera="sometimes"))

@@ -34,7 +34,9 @@ class DemoStartConfig:
     deviation_threshold_mm: float = 50.0  # "the run has left the demonstration" (a third of the 150 mm reach radius)
     report_times_s: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, 12.0)  # deviation reported at these times
     horizon_s: float | None = None  # None: the demonstration's length
-    rollout: RolloutConfig = field(default_factory=RolloutConfig)  # control loop (early stop is turned off)
+    # control loop (early stop is turned off); the camera as the recording rendered it (every frame from the
+    # reset's one noise stream), so the run's first image is the demonstration's
+    rollout: RolloutConfig = field(default_factory=lambda: RolloutConfig(camera="recorded"))
     eval: EvalConfig = field(default_factory=EvalConfig)  # reach radius and window
 
 

@@ -20,11 +20,13 @@ policy names a ``generator`` parameter; otherwise the global torch RNG is seeded
 
 Sensors on demand and lockstep (ours, for throughput; the logs do not change): with an env that has camera
 modes (``SimEnv.set_camera_mode``) the camera renders only the frames the policy reads, each frame's noise from
-its own generator, so the log equals the one of every frame rendered (``RolloutConfig.camera_every_frame``)
-bit for bit. ``run_lockstep`` steps ``RolloutConfig.lockstep`` trials together, each in its own env, and calls
-the policy once per replan on the batch of trials replanning at that step, each trial's noise drawn from its
-own generator (``policies.policy.initial_noise``), so a trial's log depends on its batch only through the float
-reduction order of the batched call; ``run_trial`` is the same loop with one trial.
+its own generator, so the log equals the one of every frame rendered (``RolloutConfig.camera`` "every_frame")
+bit for bit; "recorded" renders every frame from the reset's one noise stream, as a demonstration does (the
+loop before sensors on demand; a run from a demonstration's start sees its first image). ``run_lockstep``
+steps ``RolloutConfig.lockstep`` trials together, each in its own env, and calls the policy once per replan on
+the batch of trials replanning at that step, each trial's noise drawn from its own generator
+(``policies.policy.initial_noise``), so a trial's log depends on its batch only through the float reduction
+order of the batched call; ``run_trial`` is the same loop with one trial.
 
 Early stop: once ``env.success()`` reports True the task criterion has held for its
 required consecutive steps, so trial-level success is decided and the remaining horizon
@@ -85,9 +87,11 @@ class RolloutConfig:
     # trials one worker steps together, the policy called once per replan on the batch of those replanning
     # (run_lockstep; 1: one trial at a time). Default: the fastest width measured (docs/performance.md)
     lockstep: int = DEFAULT_LOCKSTEP
-    # render the camera at every control step (the loop before sensors on demand, kept to measure it side by side);
-    # False: only the frames whose image is used (replanning frames). The logs are the same either way.
-    camera_every_frame: bool = False
+    # which frames the camera renders (sim.env camera modes): "on_demand", only those whose image is used (the
+    # replanning frames), each frame's noise from its own generator; "every_frame", every frame with those
+    # generators (the same log bit for bit); "recorded", every frame from the reset's one noise stream as a
+    # demonstration (the loop before sensors on demand, kept to measure it side by side)
+    camera: str = "on_demand"
 
     @property
     def n_steps(self) -> int:
@@ -405,7 +409,11 @@ def run_lockstep(envs: list, specs, policy: Callable, obs_builder: Callable, con
     n = config.n_action_steps
     pending = iter(enumerate(specs))
     slots: list[_Trial | None] = [None] * len(envs)
-    mode = "every_frame" if config.camera_every_frame else "on_demand"
+    from tacit_pipeline.sim.env import CAMERA_MODES
+
+    if config.camera not in CAMERA_MODES:
+        raise ValueError(f"field 'camera': expected one of {CAMERA_MODES}, got {config.camera!r}")
+    mode = config.camera
     before = [getattr(e, "camera_mode", None) for e in envs]
     for e in envs:
         if callable(getattr(e, "set_camera_mode", None)):
@@ -462,8 +470,8 @@ def run_trial(env, policy: Callable, obs_builder: Callable, placement: int, seed
     = training seed, ``trial, session``, optional ``split``), ``on_step(step, frame, obs,
     out)`` an optional hook called on every logged frame, with the policy input and output
     on replanning frames and ``None, None`` elsewhere (e.g. ``AttentionRecorder``); with the camera on
-    demand (``config.camera_every_frame`` False and an env with ``set_camera_mode``) only replanning
-    frames carry the camera images.
+    demand (``config.camera`` "on_demand" and an env with ``set_camera_mode``) only replanning frames
+    carry the camera images.
     Returns one row per logged frame: the reset frame (step 0) and the frame after each
     executed action, up to ``horizon_s`` or early success.
     """
