@@ -9,7 +9,8 @@ from pathlib import Path
 
 import dagster as dg
 
-from tacit_pipeline.export.lerobot import INFO_PATH, export_lerobot, features_markdown
+from tacit_pipeline.export.lerobot import export_lerobot, features_markdown
+from tacit_pipeline.export.lerobot_format import INFO_PATH
 from tacit_pipeline.export.lerobot_import import import_lerobot
 
 from .resources import TASKS, TacitSettings

@@ -22,8 +22,9 @@ from assets.episodes import EPISODE_PARTITIONS, registered_episodes
 from assets.resources import TacitSettings
 from tacit_pipeline.episodes.format import read_episode, write_episode
 from tacit_pipeline.episodes.validate import gate_episodes
-from tacit_pipeline.export import lerobot, lerobot_import
-from tacit_pipeline.export.lerobot import FEATURES, SIDECAR, LeRobotExportConfig, LeRobotFormatError, export_lerobot
+from tacit_pipeline.export import lerobot, lerobot_format, lerobot_import, lerobot_schema, lerobot_stats
+from tacit_pipeline.export.lerobot import export_lerobot
+from tacit_pipeline.export.lerobot_format import FEATURES, SIDECAR, LeRobotExportConfig, LeRobotFormatError
 from tacit_pipeline.export.lerobot_import import MARKER, import_lerobot
 from tacit_pipeline.labels.observation import episode_labels
 from tacit_pipeline.sim.config import CameraConfig, SimConfig
@@ -165,7 +166,7 @@ def _check_layout(out, raw_paths) -> None:
     stats = json.loads((out / "meta/stats.json").read_text())
     assert set(stats) == set(feats)
     # LeRobot's statistics: per channel of the video (over its sampled frames), per last axis of an array
-    sampled = sum(len(lerobot.image_sample_indices(n, LeRobotExportConfig())) for n in episodes.length)
+    sampled = sum(len(lerobot_stats.image_sample_indices(n, LeRobotExportConfig())) for n in episodes.length)
     for key, st in stats.items():
         assert {"min", "max", "mean", "std", "count", "q01", "q50", "q99"} <= set(st)
         want = [3, 1, 1] if key == vkey else feats[key]["shape"][-1:]
@@ -248,11 +249,11 @@ def test_mapping_calibration_and_flat_features(exported, tmp_path):
     ds = _copy(exported, tmp_path / "foreign")
     side = json.loads((ds / SIDECAR).read_text())
     (ds / SIDECAR).unlink()
-    calib = {k: side["episodes"][0][k] for k in lerobot.CALIBRATION_FIELDS}
+    calib = {k: side["episodes"][0][k] for k in lerobot_format.CALIBRATION_FIELDS}
     (tmp_path / "calib.json").write_text(json.dumps(calib))
     data = ds / "data/chunk-000/file-000.parquet"
     table = pq.read_table(data)
-    force = lerobot_import.column_array(table.column(FEATURES["tactile_force"]))[0]
+    force = lerobot_schema.column_array(table.column(FEATURES["tactile_force"]))[0]
     flat = pa.FixedSizeListArray.from_arrays(pa.array(force.reshape(-1)), int(np.prod(force.shape[1:])))
     table = table.set_column(table.column_names.index(FEATURES["tactile_force"]), "force_flat", flat)
     pq.write_table(table.replace_schema_metadata(None), data)

@@ -27,9 +27,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from tacit_pipeline.episodes.format import read_episode, write_episode
-from tacit_pipeline.export import lerobot
-from tacit_pipeline.export.lerobot import FEATURES, LeRobotExportConfig, export_lerobot
+from tacit_pipeline.export import lerobot_format, lerobot_schema, lerobot_stats
+from tacit_pipeline.export.lerobot import export_lerobot
+from tacit_pipeline.export.lerobot_format import FEATURES, LeRobotExportConfig
 from tacit_pipeline.export.lerobot_import import import_lerobot
+from tacit_pipeline.export.lerobot_stats import feature_episode_stats
 
 from .label_factories import make_episode, schedule
 
@@ -157,7 +159,7 @@ def raw_values(paths, key: str) -> np.ndarray:
     out, start = [], 0
     for i, p in enumerate(paths):
         ep = read_episode(p)
-        out.append(lerobot.feature_values(ep, lerobot.standard_columns(ep, i, start, 0), key))
+        out.append(lerobot_format.feature_values(ep, lerobot_format.standard_columns(ep, i, start, 0), key))
         start += ep.n_frames
     return np.concatenate(out)
 
@@ -329,11 +331,11 @@ def test_episode_stats_are_lerobots_statistics_of_each_episode(dataset):
     start = 0
     for i, (p, st) in enumerate(zip(paths, stats)):
         ep = read_episode(p)
-        standard = lerobot.standard_columns(ep, i, start, 0)
+        standard = lerobot_format.standard_columns(ep, i, start, 0)
         start += ep.n_frames
         assert set(st) == set(feats)
         for key, ft in feats.items():
-            rows, count = _rows(np.asarray(lerobot.feature_values(ep, standard, key)), ft)
+            rows, count = _rows(np.asarray(lerobot_format.feature_values(ep, standard, key)), ft)
             shape = (3, 1, 1) if ft["dtype"] == "video" else (ft["shape"][-1],)
             s = st[key]
             assert list(s) == ["min", "max", "mean", "std", "count", *QUANTILES], key
@@ -387,35 +389,35 @@ def test_stats_json_is_the_aggregate_of_the_episode_stats(dataset):
 def test_statistics_of_hand_built_values():
     """Known answers: per last axis, counts in frames, a video per channel in [0, 1], LeRobot's sampling."""
     state = {"dtype": "float32", "shape": [2]}
-    st = lerobot.feature_episode_stats(np.array([[0, 10], [1, 11], [2, 12], [3, 13]], np.float32), state, CONFIG)
+    st = feature_episode_stats(np.array([[0, 10], [1, 11], [2, 12], [3, 13]], np.float32), state, CONFIG)
     assert st["min"].tolist() == [0, 10] and st["max"].tolist() == [3, 13] and st["count"].tolist() == [4]
     assert np.allclose(st["mean"], [1.5, 11.5]) and np.allclose(st["std"], np.sqrt(1.25))
     cube = {"dtype": "float64", "shape": [2, 3]}  # rows (frame, first axis), columns the last axis
-    st = lerobot.feature_episode_stats(np.arange(12.0).reshape(2, 2, 3), cube, CONFIG)
+    st = feature_episode_stats(np.arange(12.0).reshape(2, 2, 3), cube, CONFIG)
     assert st["min"].tolist() == [0, 1, 2] and st["max"].tolist() == [9, 10, 11] and st["count"].tolist() == [2]
     assert np.allclose(st["mean"], [4.5, 5.5, 6.5]) and np.allclose(st["std"], np.sqrt(11.25))
     video = {"dtype": "video", "shape": [4, 6, 3]}
-    st = lerobot.feature_episode_stats(np.broadcast_to(np.array([255, 0, 51], np.uint8), (5, 4, 6, 3)), video, CONFIG)
+    st = feature_episode_stats(np.broadcast_to(np.array([255, 0, 51], np.uint8), (5, 4, 6, 3)), video, CONFIG)
     for name in ("min", "max", "mean", *QUANTILES[1:4]):
         assert st[name].shape == (3, 1, 1) and np.allclose(st[name].reshape(-1), [1.0, 0.0, 0.2], atol=1e-9), name
     assert np.allclose(st["std"], 0) and st["count"].tolist() == [5]
     # integer columns are counted value by value (exactly), unless their range is too wide: the same
     # statistics as their values as float64 (same histogram edges, so the same quantiles)
     depth = np.random.default_rng(5).integers(0, 3000, (40, 3, 4)).astype(np.uint16)
-    counted = lerobot.feature_episode_stats(depth, {"dtype": "uint16", "shape": [3, 4]}, CONFIG)
-    floats = lerobot.feature_episode_stats(depth.astype(np.float64), {"dtype": "float64", "shape": [3, 4]}, CONFIG)
+    counted = feature_episode_stats(depth, {"dtype": "uint16", "shape": [3, 4]}, CONFIG)
+    floats = feature_episode_stats(depth.astype(np.float64), {"dtype": "float64", "shape": [3, 4]}, CONFIG)
     for name in counted:
         assert np.allclose(counted[name], floats[name], rtol=1e-12, atol=0), name
-    wide = lerobot.feature_episode_stats(np.array([0, 10**9, 5, 7], np.int64), {"dtype": "int64", "shape": [1]}, CONFIG)
+    wide = feature_episode_stats(np.array([0, 10**9, 5, 7], np.int64), {"dtype": "int64", "shape": [1]}, CONFIG)
     assert wide["min"].tolist() == [0] and wide["max"].tolist() == [10**9] and wide["count"].tolist() == [4]
     assert np.allclose(wide["mean"], [(10**9 + 12) / 4]) and np.allclose(wide["std"], np.std([0, 10**9, 5, 7]))
     # LeRobot's sample counts (its estimate_num_samples docstring) and its image strides
     for frames, samples in ((50, 50), (366, 100), (1000, 177), (2000, 299), (5000, 594), (10_000, 1000),
                             (20_000, 1681)):
-        idx = lerobot.image_sample_indices(frames, CONFIG)
+        idx = lerobot_stats.image_sample_indices(frames, CONFIG)
         assert len(idx) == samples and idx[0] == 0 and idx[-1] == frames - 1, frames
     sizes = ((48, 64), (240, 424), (480, 640), (720, 1280))
-    assert [lerobot.image_stride(h, w, CONFIG) for h, w in sizes] == [1, 2, 4, 8]
+    assert [lerobot_stats.image_stride(h, w, CONFIG) for h, w in sizes] == [1, 2, 4, 8]
 
 
 def _case_stats() -> tuple[list[dict], dict]:
@@ -427,7 +429,7 @@ def _case_stats() -> tuple[list[dict], dict]:
                     "episode_index": np.full(frames, e), "index": start + np.arange(frames),
                     "task_index": np.zeros(frames, np.int64)}
         start += frames
-        ours.append({k: lerobot.feature_episode_stats(
+        ours.append({k: feature_episode_stats(
             standard[k] if k in standard else reference.case_values(k, reference.STATS_FEATURES[k], frames, e), ft,
             CONFIG) for k, ft in case["features"].items()})
     return ours, case
@@ -460,7 +462,7 @@ def test_statistics_equal_those_lerobot_wrote():
     # LeRobot's meta/stats.json is the aggregate of its episode statistics by our aggregate_stats
     theirs = [{k: {n: np.array(case["episodes"][f"stats/{k}/{n}"][e]) for n in ours[e][k]} for k in ours[e]}
               for e in range(len(ours))]
-    agg = lerobot.aggregate_stats(theirs)
+    agg = lerobot_stats.aggregate_stats(theirs)
     assert set(agg) == set(case["stats"])
     for key, st in case["stats"].items():
         for name, want in st.items():
@@ -518,7 +520,7 @@ def test_datasets_reads_our_data_file_with_lerobots_feature_types(dataset, tmp_p
     # datasets writing the same columns writes our schema, field for field and its metadata byte for byte
     cols = {k: raw_values(paths, k)[:5].astype(ft["dtype"]) for k, ft in feats.items()}
     theirs = datasets.Dataset.from_dict(cols, features=want, split="train").with_format("arrow")[:].schema
-    ours = lerobot.data_schema(info_features(out))
+    ours = lerobot_schema.data_schema(info_features(out))
     assert ours.names == theirs.names
     for a, b in zip(ours, theirs):
         ext = isinstance(b.type, pa.BaseExtensionType)

@@ -1,11 +1,9 @@
 """LeRobot v3 datasets into raw episodes.
 
-A mapping (JSON, docs/data-format.md "LeRobot v3") names the LeRobot feature of each raw array
-(its ``features``: roles ``rgb``, ``depth``, ``tactile_depth``, ``tactile_force``,
-``tactile_valid``, ``fingertip_poses``, ``palm_pose``, ``state``, ``action``, ``time``,
-``objects``) and may supply the calibration; without a mapping the names of our own export
-(``lerobot.FEATURES``) are used. The calibration of episode i comes from the mapping, else from
-the dataset's sidecar ``meta/tacit_calibration.json``; an episode with neither is refused.
+The mapping (``lerobot_mapping``) names the LeRobot feature of each raw array; without one the
+names of our own export (``lerobot_format.FEATURES``) are used. The calibration of episode i comes
+from the mapping, else from the dataset's sidecar ``meta/tacit_calibration.json``; an episode with
+neither is refused.
 
 Every fault is one line, ``LeRobot dataset <dir>: episode <i>: <field>: expected ..., got ...``.
 ``import_lerobot`` writes the episodes with ``write_episode`` into one directory, written aside and
@@ -22,7 +20,7 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Iterator
 
 import numpy as np
 import pyarrow as pa
@@ -40,20 +38,22 @@ from tacit_pipeline.episodes.format import (
     is_safe_episode_id,
     write_episode,
 )
-from tacit_pipeline.export.lerobot import (
+from tacit_pipeline.episodes.validate import gate_episodes
+from tacit_pipeline.export.lerobot_format import (
     CALIBRATION_FIELDS,
     FEATURES,
     INFO_PATH,
     OPTIONAL_ROLES,
     RGB,
     SIDECAR,
-    SIDECAR_FORMAT,
     LeRobotFormatError,
     fault,
 )
+from tacit_pipeline.export.lerobot_mapping import ROLES, Mapping, _calibration_lookup, load_mapping
+from tacit_pipeline.export.lerobot_schema import column_array
+from tacit_pipeline.export.lerobot_video import decode_video
 
 MARKER = "lerobot_import.json"  # written into every import directory: what it was imported from
-ROLES = tuple(FEATURES)
 EPISODE_COLUMNS = ("episode_index", "length", "dataset_from_index", "dataset_to_index", "data/chunk_index",
                    "data/file_index")
 
@@ -68,117 +68,9 @@ class LeRobotImportConfig:
     episode_id: str = "{dataset}_{episode_index:06d}"  # id template when meta/episodes has no tacit/episode_id
 
 
-@dataclass
-class Mapping:
-    """Which LeRobot feature holds which raw array, and what the dataset does not say."""
-
-    features: dict[str, str]
-    calibration: Any = None  # a calibration dict for every episode, or a sidecar-form dict
-    source: str | None = None
-    placement: int | None = None
-    arms: int | None = None
-    episode_id: str | None = None
-
-
-def load_mapping(mapping: str | os.PathLike | dict | None, dataset: Path) -> Mapping:
-    """The mapping of a JSON file (or dict); ``None``: our export's feature names. A
-    ``calibration_file`` entry (relative to the mapping file) is read into ``calibration``."""
-    if mapping is None:
-        return Mapping(features=dict(FEATURES))
-    base = Path.cwd()
-    if not isinstance(mapping, dict):
-        base = Path(mapping).parent
-        try:
-            mapping = json.loads(Path(mapping).read_text())
-        except (OSError, ValueError) as exc:
-            raise LeRobotFormatError(fault(dataset, None, "mapping", "a JSON mapping file", f"{mapping} "
-                                           f"({type(exc).__name__})")) from None
-    feats = mapping.get("features")
-    if not isinstance(feats, dict) or not all(isinstance(v, str) for v in feats.values()):
-        raise LeRobotFormatError(fault(dataset, None, "mapping 'features'", "{role: feature key}", feats))
-    unknown = sorted(set(feats) - set(ROLES))
-    if unknown:
-        raise LeRobotFormatError(fault(dataset, None, "mapping 'features'", f"roles among {list(ROLES)}", unknown))
-    missing = [r for r in ROLES if r not in OPTIONAL_ROLES and r not in feats]
-    if missing:
-        raise LeRobotFormatError(fault(dataset, None, "mapping 'features'", f"a feature for {missing}", "none"))
-    calib = mapping.get("calibration")
-    if mapping.get("calibration_file"):
-        path = base / mapping["calibration_file"]
-        try:
-            calib = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
-            raise LeRobotFormatError(fault(dataset, None, "mapping 'calibration_file'", "a JSON calibration file",
-                                           f"{path} ({type(exc).__name__})")) from None
-    return Mapping(features=dict(feats), calibration=calib, source=mapping.get("source"),
-                   placement=mapping.get("placement"), arms=mapping.get("arms"), episode_id=mapping.get("episode_id"))
-
-
-def _calibration_lookup(calib: Any) -> dict:
-    """{episode_index or 'default': calibration} of a calibration dict or a sidecar-form dict."""
-    if not isinstance(calib, dict):
-        return {}
-    if calib.get("format") == SIDECAR_FORMAT or "episodes" in calib:
-        out = {int(e["episode_index"]): e for e in calib.get("episodes", []) if isinstance(e, dict)
-               and "episode_index" in e}
-        if isinstance(calib.get("default"), dict):
-            out["default"] = calib["default"]
-        return out
-    return {"default": calib}
-
-
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {text[0][:200]}" if text else type(exc).__name__
-
-
-# ---------------------------------------------------------------- arrow columns
-
-
-def column_array(col: pa.ChunkedArray | pa.Array) -> tuple[np.ndarray | None, str]:
-    """(T, *dims) values of a scalar, fixed-size-list or nested-list column; (None, why) when its rows are
-    ragged or null. Both layouts of N-D features read the same: plain nested lists (our exports before
-    the ArrayND types), and ``datasets``' ArrayND columns, whose storage is those lists (read as the
-    lists where the extension type is not registered, as the type, unwrapped here, where it is)."""
-    arr = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
-    if isinstance(arr.type, pa.BaseExtensionType):
-        arr = arr.storage
-    T = len(arr)
-    dims = []
-    while pa.types.is_list(arr.type) or pa.types.is_fixed_size_list(arr.type) or pa.types.is_large_list(arr.type):
-        if arr.null_count:
-            return None, f"{arr.null_count} null rows"
-        lengths = pc.list_value_length(arr)
-        lo, hi = (pc.min(lengths).as_py(), pc.max(lengths).as_py()) if len(arr) else (0, 0)
-        if lo != hi:
-            return None, f"rows of {lo} to {hi} values (ragged)"
-        dims.append(int(lo))
-        arr = arr.flatten()
-    if arr.null_count:
-        return None, f"{arr.null_count} null values"
-    return arr.to_numpy(zero_copy_only=False).reshape((T, *dims)), ""
-
-
-# ---------------------------------------------------------------- video
-
-
-def decode_video(path: Path, from_ts: float, to_ts: float, tol: float) -> np.ndarray:
-    """(n, H, W, 3) uint8 frames of ``path`` with from_ts <= pts time < to_ts (within ``tol``)."""
-    import av
-
-    frames = []
-    with av.open(str(path)) as c:
-        s = c.streams.video[0]
-        tb = s.time_base
-        c.seek(max(0, int(math.floor(from_ts / tb))), stream=s, backward=True, any_frame=False)
-        for f in c.decode(s):
-            t = float(f.pts * tb)
-            if t < from_ts - tol:
-                continue
-            if t >= to_ts - tol:
-                break
-            frames.append(f.to_ndarray(format="rgb24"))
-    return np.stack(frames) if frames else np.zeros((0, 0, 0, 3), np.uint8)
 
 
 # ---------------------------------------------------------------- reading
@@ -449,8 +341,6 @@ def import_lerobot(dataset: str | os.PathLike, out: str | os.PathLike, task: str
 
 
 def main(argv: list[str] | None = None) -> int:
-    from tacit_pipeline.episodes.validate import gate_episodes
-
     ap = argparse.ArgumentParser(description="Import a LeRobot v3 dataset into raw TACIT episodes and validate them.")
     ap.add_argument("dataset", help="the LeRobot v3 dataset directory (meta/info.json inside)")
     ap.add_argument("--out", required=True, help="directory of the raw episodes (new, or an earlier import)")
