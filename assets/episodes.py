@@ -1,4 +1,4 @@
-"""Per-episode partitions (issue 11): each episode of a task is a dynamic partition.
+"""Per-episode partitions: each episode of a task is a dynamic partition.
 
 - ``<task>_episodes`` (a ``DynamicPartitionsDefinition``) holds one key per episode store name.
   ``<task>/raw_demonstrations`` sets it to the episodes that passed its gate (the simulator's

@@ -1,4 +1,4 @@
-"""Copies of the raw episodes in the layouts other tools read, and datasets read from them (issue 10).
+"""Copies of the raw episodes in the layouts other tools read, and datasets read from them.
 
 ``[task, "lerobot_export"]`` writes the LeRobot v3 dataset of the episodes that passed the raw
 asset's gate; ``lerobot_raw_paths`` is the raw asset's branch for ``settings.lerobot_dirs``: it
@@ -30,7 +30,7 @@ def lerobot_export_asset(task: str) -> dg.AssetsDefinition:
         key=[task, "lerobot_export"],
         group_name=task,
         deps=[dg.AssetKey([task, "raw_demonstrations"])],
-        description=f"LeRobot v3 copy of the {task} raw episodes (issue 10): state, action, RGB video, lossless "
+        description=f"LeRobot v3 copy of the {task} raw episodes: state, action, RGB video, lossless "
         "depth and tactile arrays, poses; calibrations in meta/tacit_calibration.json (docs/data-format.md).",
         kinds={"parquet"},
     )

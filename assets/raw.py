@@ -67,7 +67,7 @@ def faults_summary(task: str, what: str, rejected: dict[str, list[str]], total: 
 
 
 def expert_replay_table(context, paths: list[Path]) -> pd.DataFrame:
-    """Issue 8 diagnostic: each simulated demonstration's recorded actions replayed open loop from
+    """Each simulated demonstration's recorded actions replayed open loop from
     its placement and seed (``sim.replay``); joints, palm, object and outcome against the recording."""
     from tacit_pipeline.episodes.format import read_episode
     from tacit_pipeline.sim.replay import REPLAY_ARRAYS, replay_episode, small_camera
@@ -99,7 +99,7 @@ def raw_demonstrations_asset(task: str) -> dg.AssetsDefinition:
                 raise ValueError(f"task {task}: recorded directory {recorded}: "
                                  "expected at least one <episode>.zarr store")
             source = f"recorded: {recorded}"
-        elif settings.lerobot_dirs.get(task):  # issue 10: a LeRobot v3 dataset, imported into the raw format
+        elif settings.lerobot_dirs.get(task):  # a LeRobot v3 dataset, imported into the raw format
             from .export import lerobot_raw_paths
 
             paths, source = lerobot_raw_paths(context, settings, task)

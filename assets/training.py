@@ -39,7 +39,7 @@ def train_config(settings: TacitSettings, val_episodes: int, budget: int | None 
         changes["checkpoint_every"] = settings.train_checkpoint_every
     if settings.action_frame:
         changes["policy"] = dataclasses.replace(cfg.policy, action_frame=settings.action_frame).validate()
-    if val_episodes > 0:  # validation figures beside the training loss (issue 8)
+    if val_episodes > 0:  # validation figures beside the training loss
         changes.update(val_episodes=val_episodes, val_every=settings.val_every)
     if budget is None and settings.train_max_steps > 0:
         budget = settings.train_max_steps

@@ -7,7 +7,7 @@ Figures:
   replan_ms            - latency of one replan (encode + 10 DDIM steps, batch 1) of the
                          given profile (goal <= 50 ms on the 2-core CPU) and of the paper profile.
   step_options         - one A1 and one TACIT training step (batch 16) of the eager fp32
-                         baseline beside each speed option (issue 8 item 4), side by side:
+                         baseline beside each speed option, side by side:
                          ms/step (min and median over interleaved rounds), the ratio to the
                          baseline, and the loss after the same steps relative to the baseline's
                          (0 = bit-identical). Options: ``pointnet_pool="max"`` (PolicyConfig),

@@ -1,4 +1,4 @@
-"""Expert replay on recorded simulated demonstrations (issue 8, item 2: expert replay).
+"""Expert replay on recorded simulated demonstrations.
 
 Every episode of the given directories is reset to its placement and seed and its recorded
 actions are applied open loop (``tacit_pipeline.sim.replay``); one row per episode, then a

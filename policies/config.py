@@ -15,7 +15,7 @@ from tacit_pipeline.episodes.format import SENSED, TAXEL_GRID
 from tacit_pipeline.labels.clouds import CloudConfig
 
 POLICY_NAMES = ("a1_dp3", "a2_vt_fusion", "a2_5_attention_unsupervised", "tacit", "tacit_contact")
-# Diagnostic variants (issue 8), not among the paper's five: never part of Table II-VI.
+# Diagnostic variants, not among the paper's five: never part of Table II-VI.
 DIAGNOSTIC_NAMES = ("tacit_oracle",)
 ALL_POLICY_NAMES = POLICY_NAMES + DIAGNOSTIC_NAMES
 PROFILES = ("paper", "cpu")
@@ -35,7 +35,7 @@ VARIANTS: dict[str, dict] = {
                   target_source="tacit"),
     "tacit_contact": dict(cloud_key="point_cloud", point_channels=6, use_attention=True, lambda_att=0.05,
                           target_source="contact"),
-    # TACIT's upper bound (issue 8): TACIT with the XYZ of the attention-pooled point p_bar replaced by
+    # TACIT's upper bound: TACIT with the XYZ of the attention-pooled point p_bar replaced by
     # the simulator's true object position (training and evaluation). Simulation only.
     "tacit_oracle": dict(cloud_key="point_cloud", point_channels=6, use_attention=True, lambda_att=0.05,
                          target_source="tacit", oracle_object=True),
@@ -98,7 +98,7 @@ class PolicyConfig:
     prediction_type: str = "sample"
     # --- normaliser ---
     norm_eps: float = 1e-4  # ranges below this are treated as constant
-    # --- speed of a step (issue 8 item 4; ours) ---
+    # --- speed of a step (ours) ---
     pointnet_pool: str = "amax"  # "max": DP3's torch.max pooling, same forward, cheaper backward (pointnet.py)
 
     @property
@@ -180,16 +180,16 @@ class TrainConfig:
     checkpoint_every: int = 5000  # steps; a killed run loses at most this many
     observe_every: int = 100  # steps per loss-history record / log call
     max_steps: int | None = None  # overrides epochs x batches_per_epoch when set
-    # --- training-only augmentation of the proprioceptive input (issue 8; off in both profiles) ---
+    # --- training-only augmentation of the proprioceptive input (off in both profiles) ---
     state_noise_std: float = 0.0  # std of Gaussian noise added to agent_pos, in normalised units ([-1, 1] range)
     state_dropout: float = 0.0  # probability that a sample's whole agent_pos is replaced by zeros (normalised)
-    # --- validation split and diagnostics during training (issue 8) ---
+    # --- validation split and diagnostics during training ---
     val_episodes: int = 0  # whole demonstrations held out of training (0: train on all)
     val_every: int = 0  # steps between validation records (0: only at the end when val_episodes > 0)
     val_windows: int = 64  # windows per split evaluated open loop (fixed, evenly spaced)
     snapshot_steps: tuple[int, ...] = ()  # keep a loadable checkpoint copy at each of these steps
     tensorboard: bool = True  # TensorBoard event files of every loss-history record in <out_dir>/tensorboard/
-    # --- speed of a step (issue 8 item 4; ours, opt-in: changes the numerics) ---
+    # --- speed of a step (ours, opt-in: changes the numerics) ---
     autocast_bf16: bool = False  # forward + loss under torch.autocast(bfloat16) (AMX-BF16 CPUs, CUDA)
 
     @property
@@ -249,7 +249,7 @@ def _paper() -> TrainConfig:
 
 def _cpu() -> TrainConfig:
     # The budget, the schedule's horizon and the action frame were chosen from the ball learning curves
-    # (README "Learning curves", issue 8): with the cosine spanning 4,000 steps, the 2,000-step snapshot
+    # (docs/results.md "Learning curves"): with the cosine spanning 4,000 steps, the 2,000-step snapshot
     # with state-relative actions had the most successes summed over A1, A2 and TACIT. Training
     # ``epochs x batches_per_epoch`` = 2,000 steps on this 4,000-step schedule is that snapshot's run.
     return TrainConfig(

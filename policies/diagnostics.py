@@ -1,4 +1,4 @@
-"""Diagnostics of a trained checkpoint on recorded demonstrations (issue 8, item 2).
+"""Diagnostics of a trained checkpoint on recorded demonstrations.
 
 ``demo_start_diagnostic`` runs a checkpoint closed loop from exactly a recorded simulated
 demonstration's initial state (``tacit_pipeline.evaluation.demo_start``); the policy sees

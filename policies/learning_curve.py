@@ -1,4 +1,4 @@
-"""Learning curves (issue 8): train once, keep a snapshot at each step budget, evaluate each closed loop.
+"""Learning curves: train once, keep a snapshot at each step budget, evaluate each closed loop.
 
 ``learning_curve`` trains ``policy_name`` to the largest budget with ``snapshot_steps`` set to
 every budget (one run: the snapshots are points along the same optimisation, so the LR schedule

@@ -152,7 +152,7 @@ class VisuotactileDiffusionPolicy(nn.Module):
             return z_obs, []
         visual = cloud[..., c.visual_mask_channel] > 0.5
         oracle = None
-        if c.oracle_object:  # issue 8 diagnostic: the true object position, normalised like the cloud's XYZ
+        if c.oracle_object:  # the true object position, normalised like the cloud's XYZ
             oracle = self.normalizer.normalize(xyz_field, obs["object_position"])
         heads = [head(points, visual, c.n_camera, oracle) for head in self.heads]
         return conditioning(z_obs, [h["feature"] for h in heads]), heads

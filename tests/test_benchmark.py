@@ -1,4 +1,4 @@
-"""The simulation benchmark (issue 9 items 4-5): a fruit group end to end on tiny data, in process:
+"""The simulation benchmark: a fruit group end to end on tiny data, in process:
 raw (2 simulated demonstrations, small camera) -> every episode partition -> labels (θ_on 20, the task's
 default, in the observation record) -> a 4-step TACIT training -> one primary and one held-out
 closed-loop trial with obj1_* and stage_* columns -> the cross-task benchmark report with Table IV's

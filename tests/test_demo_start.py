@@ -1,4 +1,4 @@
-"""Closed loop from a demonstration's start (issue 8 item 2): hand-built policies whose
+"""Closed loop from a demonstration's start: hand-built policies whose
 answer is known, on one scripted ball demonstration."""
 
 from __future__ import annotations

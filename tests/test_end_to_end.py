@@ -50,7 +50,7 @@ def materialize(env, select: str, partition: str | None = None, partition_range:
 def labelled(env):
     # as `make run` stages it: raw, every episode partition in one run, then the task-level assets
     out = materialize(env, "ball/raw_demonstrations")
-    assert out.count("outcome reproduced") == 2  # expert replay of both demonstrations (issue 8)
+    assert out.count("outcome reproduced") == 2  # expert replay of both demonstrations
     task = Path(env["TACIT_DATA_ROOT"]) / "ball"
     manifest = json.loads((task / "raw_manifest.json").read_text())
     names = [Path(p).name.removesuffix(".zarr") for p in manifest["episodes"]]

@@ -1,4 +1,4 @@
-"""Per-episode partitions (issue 11): a new recorded episode is registered by the sensor and
+"""Per-episode partitions: a new recorded episode is registered by the sensor and
 labelled alone; the other partitions' files stay byte-identical, and the task-level label
 store, coverage and training set equal those of a from-scratch run over the same episodes."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 9's bimanual floor: the handover group end to end on tiny data, in process (the pattern of
+"""The bimanual floor: the handover group end to end on tiny data, in process (the pattern of
 tests/test_benchmark.py): raw (2 simulated two-arm demonstrations, small camera) -> every episode partition ->
 labels (arms = 2, per hand, θ_on 20) -> the training set (46-D state/action, 600 camera + 1,800 tactile points)
 -> a 4-step TACIT training (two attention heads, 46-D actions) and a 4-step A1 (2,400 camera points) -> one

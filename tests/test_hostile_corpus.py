@@ -3,7 +3,7 @@ assets as ``make run`` runs them (raw_demonstrations + its blocking check, then 
 through ``ball/labels`` alone (with a stale manifest that still lists every store).
 
 For each input: the one-line fault names the episode and the field, and the earlier label
-store stays byte-identical (issue 13: nothing bad reaches the labels).
+store stays byte-identical (nothing bad reaches the labels).
 """
 
 from __future__ import annotations

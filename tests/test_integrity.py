@@ -1,4 +1,4 @@
-"""Crash safety and integrity of the stores (issue 13): a crash between the two renames of a
+"""Crash safety and integrity of the stores: a crash between the two renames of a
 swap is recovered, orphaned temporaries are removed, label stores and training sets refuse a
 lost chunk naming the array and frames, old episodes are read with a warning, a killed run
 is marked failed by run monitoring, and any per-episode failure of the label chain is named."""

@@ -1,4 +1,4 @@
-"""Kubernetes (issue 11), without a cluster: the Job that dagster-k8s creates for one step of a run,
+"""Kubernetes, without a cluster: the Job that dagster-k8s creates for one step of a run,
 built from deploy/k8s/values.yaml and the asset's ``dagster-k8s/config`` tag with dagster-k8s's own
 functions, in the order its step handler (``K8sStepHandler.launch_step``) calls them."""
 from __future__ import annotations

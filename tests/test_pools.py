@@ -1,4 +1,4 @@
-"""Concurrency pools (issue 11): training, rollout and curve steps hold a slot of the ``gpu`` pool.
+"""Concurrency pools: training, rollout and curve steps hold a slot of the ``gpu`` pool.
 
 With a pool limit of 1, two training partitions launched as two `dagster asset materialize`
 processes, the second while the first trains, run one after the other: measured on the default (SQLite) instance and

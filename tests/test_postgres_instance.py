@@ -1,4 +1,4 @@
-"""PostgreSQL run and event storage (issue 11): three `dagster asset materialize` processes at once
+"""PostgreSQL run and event storage: three `dagster asset materialize` processes at once
 against an instance whose storage is a PostgreSQL server this test starts on 127.0.0.1, the way
 docs/scaling.md starts one (``assets.local_postgres``), then every run read back from it."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The bimanual handover (issue 9; Paper §IV "Simulation": "two arms with two hands; five jug and two
+"""The bimanual handover (Paper §IV "Simulation": "two arms with two hands; five jug and two
 basket positions; 46-D state and action", success "confirmed transfer followed by basket
 containment"): the two-arm model, the configurations, the success rule and stage metrics on
 hand-built trajectories, the rate and θ_on owners."""

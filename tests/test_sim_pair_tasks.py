@@ -1,4 +1,4 @@
-"""The two-object simulation tasks fruit and cube (issue 9; Paper §IV-B, §IV-D, Tables IV-V):
+"""The two-object simulation tasks fruit and cube (Paper §IV-B, §IV-D, Tables IV-V):
 placement and held-out sets, success rules and stage metrics on hand-built poses, the
 per-task control rate and θ_on owners, and one scripted demonstration per task."""
 from __future__ import annotations

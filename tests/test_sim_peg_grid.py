@@ -1,4 +1,4 @@
-"""The simulated peg insertion "peg_grid" (issue 9; Paper §IV-B "a paired 3 x 3 peg/hole grid over
+"""The simulated peg insertion "peg_grid" (Paper §IV-B "a paired 3 x 3 peg/hole grid over
 12 x 16 cm", §IV-D held-out pairs 50.0 mm from the nearest demonstrated pair, Table V "peg moved"):
 grid and held-out geometry, the success rule against a moved fixture, the stage metric, the
 rate and θ_on owners, and one scripted demonstration."""

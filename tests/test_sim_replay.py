@@ -1,4 +1,4 @@
-"""Expert replay (issue 8 item 2) and closed loop from a demonstration's start, on one
+"""Expert replay and closed loop from a demonstration's start, on one
 scripted demonstration per task (Paper §IV-B scripted experts)."""
 
 from __future__ import annotations

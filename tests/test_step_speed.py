@@ -1,4 +1,4 @@
-"""Speed options of a training step (issue 8 item 4): each keeps the loss curve of the eager
+"""Speed options of a training step: each keeps the loss curve of the eager
 fp32 baseline, bit-identical where it only removes work, within a stated tolerance where it
 changes the arithmetic."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 8 training recipe and diagnostics: LR schedule, state augmentation, validation split,
+"""Training recipe and diagnostics: LR schedule, state augmentation, validation split,
 snapshots, oracle conditioning, start-pose variation, learning-curve rows and table."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The episode viewer (issue 10, item 4): a .rrd written for one episode, read back with rerun's own reader."""
+"""The episode viewer: a .rrd written for one episode, read back with rerun's own reader."""
 from __future__ import annotations
 
 import dataclasses

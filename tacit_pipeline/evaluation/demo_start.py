@@ -1,4 +1,4 @@
-"""Closed loop from a demonstration's start (issue 8, item 2; Paper §IV-D closed-loop protocol).
+"""Closed loop from a demonstration's start (Paper §IV-D closed-loop protocol).
 
 A policy is run closed loop from exactly a recorded simulated demonstration's initial state
 (the env reset to the demonstration's placement and seed, as ``sim.replay``) for the

@@ -1,4 +1,4 @@
-"""A DP3-readable copy of a training set (issue 10, item 3).
+"""A DP3-readable copy of a training set.
 
 DP3 (3D-Diffusion-Policy) and diffusion_policy pin zarr 2.12, which cannot open our zarr v3
 training set. This writes the same data as a zarr *format 2* replay buffer, the layout their

@@ -1,4 +1,4 @@
-"""Expert replay diagnostic (issue 8; Paper §IV-B: the scripted experts' demonstrations).
+"""Expert replay diagnostic (Paper §IV-B: the scripted experts' demonstrations).
 
 A recorded simulated demonstration is replayed open loop: the env is reset to the
 demonstration's placement and seed and its recorded actions are applied in order. If the
