@@ -11,7 +11,7 @@ from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.common.paths import DataLayout
 from tacit_pipeline.common.protocol import PROTOCOL
 from tacit_pipeline.common.tasks import task_spec
-from tacit_pipeline.evaluation.rollout import DEFAULT_LOCKSTEP
+from tacit_pipeline.evaluation.rollout_config import DEFAULT_LOCKSTEP
 from tacit_pipeline.labels.contact import task_event_config
 from tacit_pipeline.sim.camera import CameraConfig
 

@@ -150,7 +150,8 @@ def _run_session(args) -> tuple[pd.DataFrame, dict | None]:
     checkpoint, task, meta, cfg, session_index, queue = args
     import torch
 
-    from tacit_pipeline.evaluation.rollout import AttentionRecorder, run_trials
+    from tacit_pipeline.evaluation.attention_recorder import AttentionRecorder
+    from tacit_pipeline.evaluation.rollout import run_trials
     from tacit_pipeline.sim.env import SimEnv
 
     from .train import load_policy

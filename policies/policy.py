@@ -46,7 +46,7 @@ def initial_noise(shape: tuple[int, ...], generator, like: torch.Tensor) -> torc
 
 
 class VisuotactileDiffusionPolicy(nn.Module):
-    # predict_action takes a list of generators, one per batch sample (rollout.run_lockstep batches trials)
+    # predict_action takes a list of generators, one per batch sample (lockstep.run_lockstep batches trials)
     per_sample_generators = True
 
     def __init__(self, config: PolicyConfig):

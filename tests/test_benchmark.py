@@ -124,7 +124,7 @@ def test_each_rollout_stores_its_summary_with_what_produced_it_and_the_report_li
 
 
 def test_stage_columns_match_stage_metrics_of_each_prefix():
-    from tacit_pipeline.evaluation.rollout import stage_columns
+    from tacit_pipeline.evaluation.trial_log import stage_columns
     from tacit_pipeline.sim.config import TaskConfig
 
     cfg = TaskConfig()

@@ -11,14 +11,9 @@ import torch
 
 from policies.policy import VisuotactileDiffusionPolicy, initial_noise
 from tacit_pipeline.evaluation import metrics as ev
-from tacit_pipeline.evaluation.rollout import (
-    AttentionRecorder,
-    RolloutConfig,
-    lockstep_width,
-    run_lockstep,
-    run_trial,
-    run_trials,
-)
+from tacit_pipeline.evaluation.attention_recorder import AttentionRecorder
+from tacit_pipeline.evaluation.lockstep import lockstep_width, run_lockstep
+from tacit_pipeline.evaluation.rollout import RolloutConfig, run_trial, run_trials
 from tacit_pipeline.labels.clouds import CloudConfig
 from tacit_pipeline.labels.observation import ObservationConfig, observation_from_frame
 from tacit_pipeline.sim.env import SimEnv
@@ -325,7 +320,7 @@ def test_run_trial_restores_the_env_camera_mode():
 def test_settings_plumb_the_lockstep_width():
     from assets.evaluation import rollout_config
     from assets.resources import TacitSettings
-    from tacit_pipeline.evaluation.rollout import DEFAULT_LOCKSTEP
+    from tacit_pipeline.evaluation.rollout_config import DEFAULT_LOCKSTEP
 
     assert rollout_config(TacitSettings(), "ball").lockstep == TacitSettings().eval_lockstep
     assert RolloutConfig().lockstep == DEFAULT_LOCKSTEP

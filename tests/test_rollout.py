@@ -228,7 +228,7 @@ def test_module_policy_gets_generator_only_when_forward_names_it():
 
 
 def test_attention_recorder_keeps_one_pre_touch_frame():
-    from tacit_pipeline.evaluation.rollout import AttentionRecorder
+    from tacit_pipeline.evaluation.attention_recorder import AttentionRecorder
 
     class WeightPolicy(FakePolicy):
         def __call__(self, obs, generator=None):

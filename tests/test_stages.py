@@ -21,8 +21,8 @@ from tacit_pipeline.evaluation.report.stage_tables import (
     table_failures,
     table_stages,
 )
-from tacit_pipeline.evaluation.rollout import log_stage_columns
 from tacit_pipeline.evaluation.statistics import fisher_exact_p, wilson_interval
+from tacit_pipeline.evaluation.trial_log import log_stage_columns
 from tacit_pipeline.sim.config import TaskConfig
 from tacit_pipeline.sim.tasks import (
     BALL_STAGES,

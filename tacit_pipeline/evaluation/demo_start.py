@@ -24,7 +24,8 @@ import numpy as np
 
 from tacit_pipeline.episodes.format import Episode
 from tacit_pipeline.evaluation.metrics import EvalConfig, min_fingertip_distance, reach
-from tacit_pipeline.evaluation.rollout import AXES, RolloutConfig, run_trial
+from tacit_pipeline.evaluation.rollout import RolloutConfig, run_trial
+from tacit_pipeline.evaluation.trial_log import AXES
 
 
 @dataclass(frozen=True)
