@@ -215,7 +215,7 @@ class VisuotactileDiffusionPolicy(nn.Module):
         cache = self.__dict__.setdefault("_traced", {})
         key = (tuple(traj.shape[1:]), tuple(cond.shape[1:]), traj.dtype, str(traj.device))
         if key not in cache:
-            with warnings.catch_warnings():  # tracer notes on shape checks: shapes are fixed per cache key
+            with warnings.catch_warnings():  # tracer notes on shape checks: shapes but the batch are fixed per key
                 warnings.simplefilter("ignore")
                 traced = torch.jit.trace(self.unet, (traj, t.to(traj.device), cond), check_trace=False)
                 cache[key] = torch.jit.freeze(traced.eval())
