@@ -102,6 +102,7 @@ def test_benchmark_report_fills_table_iv_for_fruit(run):
     assert t5.loc[[i for i in t5.index if "orange" in i.lower()][0], "TACIT"] != "—"
 
 
+@pytest.mark.slow
 def test_each_rollout_stores_its_summary_with_what_produced_it_and_the_report_lists_it(run):
     from tacit_pipeline.evaluation import trial_store as ts
 

@@ -265,6 +265,7 @@ def test_store_digest_follows_content_not_location(tmp_path):
     assert store_digest(plain) != before
 
 
+@pytest.mark.slow
 def test_an_episode_store_is_byte_identical_under_any_hash_seed(tmp_path):
     # TIME_ARRAYS is a set: its iteration order follows PYTHONHASHSEED, and the chunk manifest in the store's
     # root attributes (part of the store's digest) must not

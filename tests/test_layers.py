@@ -133,11 +133,13 @@ def evaluation_modules() -> list[str]:
     return sorted(m for m, _ in _tree() if package_of(m) == "tacit_pipeline.evaluation")
 
 
+@pytest.mark.slow
 def test_evaluation_imports_no_mujoco(evaluation_modules):
     pure = [f"tacit_pipeline.sim.{m}" for m in PURE_SIM] + ["tacit_pipeline.common.tasks"]
     assert len(evaluation_modules) >= 6 and _loaded_mujoco(evaluation_modules + pure) == []
 
 
+@pytest.mark.slow
 def test_the_mujoco_check_sees_the_simulator():
     """The subprocess check can fail: the simulator's env does load MuJoCo."""
     assert "mujoco" in _loaded_mujoco(["tacit_pipeline.sim.env"])

@@ -229,6 +229,7 @@ def assert_logs_close(a: pd.DataFrame, b: pd.DataFrame) -> None:
     np.testing.assert_allclose(a[floats].to_numpy(), b[floats].to_numpy(), rtol=0, atol=LOCKSTEP_ATOL)
 
 
+@pytest.mark.slow  # closed-loop trials or demonstrations in the simulator
 def test_camera_on_demand_gives_the_every_frame_log_bit_for_bit_with_a_tenth_of_the_renders():
     every, demand = [], []
     a = sim_trials("ball", 2.0, (0, 3), renders=every, camera="every_frame", lockstep=1)
@@ -238,6 +239,7 @@ def test_camera_on_demand_gives_the_every_frame_log_bit_for_bit_with_a_tenth_of_
     assert len(demand) == int(b["replan"].sum()) == 2 * 4  # only the frames the policy read (steps 0, 10, 20, 30)
 
 
+@pytest.mark.slow  # closed-loop trials or demonstrations in the simulator
 def test_ball_trials_alone_and_in_lockstep_agree():
     alone = sim_trials("ball", 2.0, (0, 1, 2), trials_per_placement=2, lockstep=1)
     together = sim_trials("ball", 2.0, (0, 1, 2), trials_per_placement=2, lockstep=4)
@@ -247,6 +249,7 @@ def test_ball_trials_alone_and_in_lockstep_agree():
     assert alone.groupby("trial")["palm_x"].std().gt(1e-4).all()  # the arm moved: the comparison is not vacuous
 
 
+@pytest.mark.slow  # closed-loop trials or demonstrations in the simulator
 def test_heldout_trials_in_lockstep_through_the_closed_loop_wrapper():
     alone = sim_trials("ball", 1.0, (0, 1, 2), heldout=True, lockstep=1)
     together = sim_trials("ball", 1.0, (0, 1, 2), heldout=True, lockstep=3)
@@ -255,6 +258,7 @@ def test_heldout_trials_in_lockstep_through_the_closed_loop_wrapper():
     assert not np.isclose(plain["obj_x"].iloc[0], alone["obj_x"].iloc[0])  # held-out placement 0 is elsewhere
 
 
+@pytest.mark.slow  # closed-loop trials or demonstrations in the simulator
 @pytest.mark.parametrize("task", ["handover", "fruit"])
 def test_two_arm_and_two_object_tasks_in_lockstep(task):
     alone = sim_trials(task, 1.0, (0, 1), lockstep=1)
@@ -264,6 +268,7 @@ def test_two_arm_and_two_object_tasks_in_lockstep(task):
     assert ("palm_x_arm1" if task == "handover" else "obj1_x") in together  # arm 1's poses, the second object
 
 
+@pytest.mark.slow  # closed-loop trials or demonstrations in the simulator
 def test_demonstrations_keep_every_frame_as_before(monkeypatch):
     """A recorded demonstration (camera mode "recorded") equals one recorded by the frame of the loop before
     camera modes: every frame rendered first, its noise from the reset's one stream."""
@@ -309,6 +314,7 @@ def test_camera_modes_render_what_they_promise():
         env.set_camera_mode("sometimes")
 
 
+@pytest.mark.slow  # closed-loop trials or demonstrations in the simulator
 def test_run_trial_restores_the_env_camera_mode():
     env = SimEnv("ball", small_camera())
     policy, oc = tiny_policy("ball", env)
@@ -327,6 +333,7 @@ def test_settings_plumb_the_lockstep_width():
     assert rollout_config(TacitSettings(eval_lockstep=3), "fruit").lockstep == 3
 
 
+@pytest.mark.slow  # closed-loop trials or demonstrations in the simulator
 def test_one_traced_unet_serves_every_batch_size_and_per_sample_noise_matches_batch_one():
     """A trace made at batch 4 samples batch 2 as the eager module does, and each sample of a batch drawn with
     its own generator gets the actions it gets alone (within float reduction order)."""
@@ -352,6 +359,7 @@ def test_one_traced_unet_serves_every_batch_size_and_per_sample_noise_matches_ba
         torch.testing.assert_close(a[i:i + 1], alone, rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.slow  # closed-loop trials or demonstrations in the simulator
 def test_a_recorded_camera_run_sees_the_demonstration_s_first_image():
     """camera "recorded" (the loop before sensors on demand, and the demonstration-start diagnostic's default)
     renders as a demonstration does: reset to a demonstration's placement and seed, its first image is the

@@ -393,6 +393,7 @@ class ExpertPolicy:
 
 
 @pytest.mark.parametrize("task", ["ball", "peg"])
+@pytest.mark.slow
 def test_expert_trial_passes_every_stage_in_order(task):
     """The scripted expert through ``run_trial`` in the real simulator: the hand contact is logged, every stage
     is reached, the chain in time order, and the success stage turns True at the trial's success step."""

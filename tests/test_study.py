@@ -297,6 +297,7 @@ for e in json.load(open(sys.argv[1])).get(sys.argv[2] + "@" + sys.argv[3], []):
 """
 
 
+@pytest.mark.slow
 def test_run_all_study_skips_what_is_stored_and_commits_what_finishes(tmp_path, monkeypatch, capsys):
     """`run_all --plan study --only table6-seed1 --commit-results` with each Dagster step replaced by a
     stand-in that stores the summary the rollout asset would: the seven stored cells are skipped, the one

@@ -135,6 +135,7 @@ def test_a_rerun_replaces_its_file_atomically(tmp_path, monkeypatch):
     assert e.record["run_id"] == "second" and int(e.trials["success"].sum()) == 9
 
 
+@pytest.mark.slow
 def test_report_from_summaries_alone_matches_the_report_from_logs(tmp_path):
     log = _log()
     _store_cells(tmp_path / "reports", log)
