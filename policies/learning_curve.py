@@ -19,6 +19,8 @@ from typing import Callable
 
 import pandas as pd
 
+from tacit_pipeline.evaluation.metrics import STAGE_PREFIX, summarise_trials
+
 from .config import TrainConfig
 
 CURVE_LOG = "curve_step{step:07d}.parquet"
@@ -31,10 +33,14 @@ def history_at(history: list[dict], step: int) -> dict:
 
 
 def curve_row(policy_name: str, step: int, summary: pd.DataFrame, slopes: pd.DataFrame, record: dict) -> dict:
-    """One learning-curve row from a snapshot's per-trial summary and tracking slopes."""
+    """One learning-curve row from a snapshot's per-trial summary and tracking slopes: reach, success, the
+    median minimum fingertip distance, the count of trials reaching each stage of the task (``stage_*``, the
+    summary's flags of ``sim.stages``), the slopes and the training figures at the step."""
     row = {"policy": policy_name, "steps": int(step), "trials": int(len(summary)),
            "reach": int(summary["reach"].sum()), "success": int(summary["success"].sum()),
            "min_tip_distance_mm": float(1000 * summary["min_tip_distance"].median())}
+    for col in (c for c in summary.columns if c.startswith(STAGE_PREFIX)):  # each stage's count (sim.stages)
+        row[col] = int(summary[col].dropna().astype(bool).sum())
     for _, s in slopes.iterrows():
         axis = s["axis"]
         row.update({f"slope_{axis}": float(s["beta"]), f"slope_{axis}_lo": float(s["ci_low"]),
@@ -57,7 +63,6 @@ def learning_curve(policy_name: str, training_set_path, out_dir, task: str, budg
     design); ``on_train_record`` receives the training loop's records, ``on_trial`` each
     finished trial. Returns the curve table (one row per budget, ascending).
     """
-    from tacit_pipeline.evaluation.metrics import summarise_trials
     from tacit_pipeline.evaluation.rollout import write_parquet_atomic
     from tacit_pipeline.evaluation.slopes import tracking_slopes
 

@@ -183,6 +183,20 @@ def test_curve_row_and_table_from_known_trials():
     assert table_learning_curves(None).empty
 
 
+def test_curve_row_counts_each_stage_and_the_table_shows_them():
+    # ball stages of four trials: two touched, one of them lifted; the fourth trial's log carries no stages
+    summary = pd.DataFrame({"reach": [True] * 4, "success": [False] * 4, "min_tip_distance": [0.01] * 4,
+                            "stage_touched": [True, True, False, None], "stage_lifted": [False, True, False, None]})
+    row = curve_row("tacit", 2000, summary, pd.DataFrame(columns=["axis"]), {})
+    assert (row["stage_touched"], row["stage_lifted"]) == (2, 1)
+    table = table_learning_curves(pd.DataFrame([row]))
+    assert list(table.columns[:6]) == ["Policy", "Steps", "Reach", "Success", "Touched", "Lifted"]
+    assert (table["Touched"].iloc[0], table["Lifted"].iloc[0]) == ("2/4", "1/4")
+    # a curve without stage columns (an older run) keeps the table it had
+    assert "Touched" not in table_learning_curves(pd.DataFrame([dict(row, stage_touched=None)]).drop(
+        columns=["stage_touched", "stage_lifted"])).columns
+
+
 def test_curve_refuses_budgets_past_the_schedule(tmp_path):
     from policies.learning_curve import learning_curve
 

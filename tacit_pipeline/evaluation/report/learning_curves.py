@@ -7,21 +7,26 @@ import matplotlib.pyplot as plt  # headless: matplotlib picks Agg; notebooks kee
 import numpy as np
 import pandas as pd
 
+from tacit_pipeline.evaluation.metrics import STAGE_PREFIX
 from tacit_pipeline.evaluation.report.config import MISSING, _label
 
 CURVE_COLUMNS = ("policy", "steps", "trials", "reach", "success", "min_tip_distance_mm")
 
 
 def table_learning_curves(curves: pd.DataFrame | None) -> pd.DataFrame:
-    """Learning-curve table: reach, success, median minimum fingertip distance, tracking slopes (95 % interval)
+    """Learning-curve table: reach, success, the count reaching each stage (where the rows carry them),
+    median minimum fingertip distance, tracking slopes (95 % interval)
     and the training / validation figures recorded at each snapshot, one row per policy and budget."""
     if curves is None or curves.empty:
         return pd.DataFrame(columns=list(CURVE_COLUMNS))
     c = curves.sort_values(["policy", "steps"])
     out = pd.DataFrame({"Policy": [_label(p) for p in c["policy"]], "Steps": c["steps"].astype(int),
                         "Reach": [f"{r}/{n}" for r, n in zip(c["reach"], c["trials"])],
-                        "Success": [f"{s}/{n}" for s, n in zip(c["success"], c["trials"])],
-                        "Min tip distance (mm)": c["min_tip_distance_mm"].round(0)})
+                        "Success": [f"{s}/{n}" for s, n in zip(c["success"], c["trials"])]})
+    for col in (col for col in c.columns if col.startswith(STAGE_PREFIX)):  # stage counts, the task's order
+        out[col[len(STAGE_PREFIX):].replace("_", " ").capitalize()] = [
+            MISSING if pd.isna(k) else f"{int(k)}/{n}" for k, n in zip(c[col], c["trials"])]
+    out["Min tip distance (mm)"] = c["min_tip_distance_mm"].round(0).to_numpy()
     for axis in ("x", "y"):
         if f"slope_{axis}" in c:
             out[f"β {axis}"] = [f"{b:.2f} [{lo:.2f}, {hi:.2f}]" if np.isfinite(b) else MISSING for b, lo, hi in
