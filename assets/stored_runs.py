@@ -89,11 +89,11 @@ def planned_policy_config(settings: TacitSettings, task: str, policy: str):
 def planned_design(settings: TacitSettings, task: str, policy: str, split: str) -> dict:
     """``trial_store.design_record`` of the closed loop the rollout asset runs."""
     # the closed loop's own rule for rate, split and max_placements (checkpoint_protocol applies it too)
-    from policies.closed_loop import _configs
+    from policies.closed_loop import trial_configs
 
     from .evaluation import closed_loop_config
 
-    rc, _ = _configs(task, closed_loop_config(settings, task, split))
+    rc, _ = trial_configs(task, closed_loop_config(settings, task, split))
     rc = dataclasses.replace(rc, n_action_steps=planned_policy_config(settings, task, policy).n_action_steps)
     return ts.design_record(rc)
 

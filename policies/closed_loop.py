@@ -61,7 +61,10 @@ def primary_placements(task: str) -> tuple[int, ...]:
     return tuple(range(len(PLACEMENTS[task])))
 
 
-def _configs(task: str, cfg: ClosedLoopConfig):
+def trial_configs(task: str, cfg: ClosedLoopConfig):
+    """The rollout and observation configs a closed loop of ``task`` runs with: the task's control rate, the
+    split's placements (all held-out cases, or the primary indices checked), ``max_placements`` applied. The
+    study's planner reads the same rule to know which design a rollout will store (``assets.stored_runs``)."""
     from tacit_pipeline.evaluation.rollout import RolloutConfig
     from tacit_pipeline.labels.observation import ObservationConfig
     from tacit_pipeline.sim.config import SimConfig
@@ -106,7 +109,7 @@ def checkpoint_protocol(checkpoint: str, task: str, cfg: ClosedLoopConfig) -> Cl
         ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
     except Exception as exc:  # noqa: BLE001
         raise ValueError(f"checkpoint {name}: expected a torch checkpoint ({type(exc).__name__})") from None
-    rc, _ = _configs(task, cfg)
+    rc, _ = trial_configs(task, cfg)
     task_cfg = (cfg.sim or SimConfig()).task
     workspace = {"workspace_min": task_cfg.workspace_min, "workspace_max": task_cfg.workspace_max}
     stored = ck.get("observation") if isinstance(ck, dict) else None
@@ -157,7 +160,7 @@ def _run_session(args) -> tuple[pd.DataFrame, dict | None]:
     from .train import load_policy
 
     torch.set_num_threads(cfg.torch_threads)
-    rc, oc = _configs(task, cfg)
+    rc, oc = trial_configs(task, cfg)
     rc = dataclasses.replace(rc, session_seeds=(rc.session_seeds[session_index],))
     policy = load_policy(checkpoint)
 
@@ -210,7 +213,7 @@ def evaluate_checkpoint(checkpoint: str, task: str, meta: dict, config: ClosedLo
     import time
 
     config = checkpoint_protocol(checkpoint, task, config)
-    rc, _ = _configs(task, config)
+    rc, _ = trial_configs(task, config)
     meta = dict(meta, split=config.split, **config.extra_meta)
     results = []
     if config.workers <= 1:
