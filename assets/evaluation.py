@@ -39,7 +39,7 @@ SPLITS = {"rollouts": "primary", "heldout_rollouts": "heldout"}
 
 
 def rollout_path(settings: TacitSettings, task: str, split: str, policy: str, seed: int) -> Path:
-    return settings.layout().rollout(task, settings.profile, split, policy, seed)
+    return settings.layout().rollout(task, settings.run_profile, split, policy, seed)
 
 
 def rollout_config(settings: TacitSettings, task: str) -> RolloutConfig:
@@ -155,7 +155,8 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
 
 def read_rollout_logs(settings: TacitSettings, tasks) -> dict[str, pd.DataFrame]:
     """Every per-step rollout log (primary and held-out) of ``tasks`` on this machine, by file."""
-    files = [f for t in tasks for f in sorted(settings.layout().rollouts_dir(t, settings.profile).glob("*/*.parquet"))]
+    dirs = [settings.layout().rollouts_dir(t, settings.run_profile) for t in tasks]
+    files = [f for d in dirs for f in sorted(d.glob("*/*.parquet"))]
     return {str(f): pd.read_parquet(f) for f in files}
 
 
@@ -192,7 +193,7 @@ def report_asset(task: str) -> dg.AssetsDefinition:
                           "stored under reports_dir/<task>/trials (and this machine's rollout logs that have none), "
                           "with a Sources table; missing cells show as —.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
-        base = settings.layout().rollouts_dir(task, settings.profile)
+        base = settings.layout().rollouts_dir(task, settings.run_profile)
         logs, summaries, sources, n_files = report_inputs(settings, [task])
         context.log.info(f"{task}: report over {int(sources['used'].sum()) if len(sources) else 0} per-trial "
                          f"summaries ({len(sources)} found) and {n_files} local rollout logs")

@@ -41,9 +41,9 @@ def stages(name: str = "default", parts=None) -> list[list[Step]]:
         raise ValueError(f"plan {name!r}: expected one of {PLANS}")
     if name == "study":
         from .resources import TacitSettings
-        from .study import study_plan
+        from .study import study_plan, study_settings
 
-        return study_plan(TacitSettings(), parts, resume=False).stages
+        return study_plan(study_settings(TacitSettings()), parts, resume=False).stages
     if parts:
         raise ValueError(f"plan {name!r}: parts select steps of the study plan only, got {parts!r}")
     benchmark, robot_like = task_names(benchmark=True), task_names(benchmark=False)  # the task registry's

@@ -122,6 +122,19 @@ class TacitSettings(dg.ConfigurableResource):
         """Every path of the run (``<root>/<task>/...``)."""
         return DataLayout(self.root)
 
+    @property
+    def run_profile(self) -> str:
+        """The profile's directory name under ``policies/`` and ``rollouts/``: the profile, tagged with the
+        step budget and schedule horizon where settings fix them (``cpu-8000steps``, ``cpu-6000steps-lr8000``),
+        so that runs of one profile at different budgets (`make run`'s and the study's) keep their own
+        checkpoints and trial logs instead of one refusing to resume the other's."""
+        tag = self.profile
+        if self.train_max_steps > 0:
+            tag += f"-{self.train_max_steps}steps"
+        if self.train_lr_schedule_steps > 0:
+            tag += f"-lr{self.train_lr_schedule_steps}"
+        return tag
+
     def task_dir(self, task: str) -> Path:
         return self.layout().task_dir(task)
 

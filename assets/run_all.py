@@ -49,13 +49,14 @@ def command(selection: str, partition: str | None, resolve: bool = True) -> list
     return cmd + (["--partition", partition] if partition else [])
 
 
-def run_stage(steps, jobs: int, logdir: Path, on_done=None) -> None:
+def run_stage(steps, jobs: int, logdir: Path, on_done=None, env_extra: dict[str, str] | None = None) -> None:
     """Run the steps of one stage, at most ``jobs`` at a time; output of each goes to its log
     file and one line per finished step to stdout. Stops at the first failure. ``on_done(selection,
-    partition, start_time)`` is called after each step that succeeded."""
+    partition, start_time)`` is called after each step that succeeded; ``env_extra`` adds settings to every
+    step's environment."""
     from .plan import ALL_EPISODES
 
-    env = dict(os.environ)
+    env = {**os.environ, **(env_extra or {})}
     if jobs > 1 and len(steps) > 1:
         env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", TACIT_EVAL_WORKERS="1")
     pending = list(steps)
@@ -204,12 +205,13 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.only and args.plan != "study":
         ap.error("--only selects parts of --plan study")
-    sp = None
+    sp, step_env = None, None
     if args.plan == "study":
         from .resources import TacitSettings
-        from .study import study_plan
+        from .study import study_plan, study_settings
 
-        settings = TacitSettings()
+        settings = study_settings(TacitSettings())
+        step_env = {"TACIT_TRAIN_MAX_STEPS": str(settings.train_max_steps)}  # every step trains the study's budget
         try:
             sp = study_plan(settings, args.only or os.environ.get(PARTS_ENV, "").split(","), resume=not args.rerun)
         except ValueError as exc:
@@ -238,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.time()
     for i, stage in enumerate(plan):
         print(f"\n=== stage {i + 1}/{len(plan)}: {len(stage)} step(s)", flush=True)
-        run_stage(stage, args.jobs, logdir, on_done)
+        run_stage(stage, args.jobs, logdir, on_done, step_env)
     print(f"\nall {sum(len(s) for s in plan)} steps done in {(time.time() - t0) / 60:.1f} min")
     return 0
 

@@ -17,11 +17,16 @@ Resume: a cell whose summary the store already holds for the current design and 
 keep only the tasks with a step left. ``--only`` (``TACIT_STUDY_PARTS``) selects parts: ``table4``,
 ``table5``, ``table6-seed1``, ``table6-seed2``, ``table6-seed3``, ``reports``; ``sim`` = table4 and
 table5, ``table6`` = its three seeds, ``all`` = everything.
+
+Budget: every policy of the study trains ``policies.config.STUDY_BUDGET_STEPS`` of its profile (8,000 steps
+in the ``cpu`` profile, chosen from the ball learning curve) unless ``TACIT_TRAIN_MAX_STEPS`` sets one
+(``study_settings``).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+from policies.config import STUDY_BUDGET_STEPS
 from tacit_pipeline.common.tasks import task_names
 
 from .plan import SIM_POLICIES, Step, data_stages
@@ -188,6 +193,16 @@ class StudyPlan:
     skipped: list[tuple[StudyStep, list[str]]] = field(default_factory=list)  # every cell stored
     narrowed: list[tuple[StudyStep, list[str]]] = field(default_factory=list)  # some cells stored
     status: dict[tuple, object] = field(default_factory=dict)  # cell key -> stored_runs.StoreStatus
+
+
+def study_settings(settings: TacitSettings) -> TacitSettings:
+    """The settings the study runs with: ``settings`` with its profile's study budget
+    (``policies.config.STUDY_BUDGET_STEPS``) where no budget is set (``train_max_steps`` 0); a budget set
+    with ``TACIT_TRAIN_MAX_STEPS`` stays. ``run_all`` passes the result to every step it starts."""
+    budget = STUDY_BUDGET_STEPS.get(settings.profile)
+    if settings.train_max_steps > 0 or budget is None:
+        return settings
+    return settings.model_copy(update={"train_max_steps": budget})
 
 
 def study_plan(settings: TacitSettings, parts=None, resume: bool = True) -> StudyPlan:

@@ -47,7 +47,7 @@ def train_config(settings: TacitSettings, val_episodes: int, budget: int | None 
 
 
 def checkpoint_dir(settings: TacitSettings, task: str, policy: str, seed: int) -> Path:
-    return settings.layout().checkpoint_dir(task, settings.profile, policy, seed)
+    return settings.layout().checkpoint_dir(task, settings.run_profile, policy, seed)
 
 
 def policy_asset(task: str) -> dg.AssetsDefinition:

@@ -270,6 +270,14 @@ def _cpu() -> TrainConfig:
     )
 
 
+# The step budget the study trains every policy for, per profile (ours): the ball learning curve of A1, A2
+# and TACIT to 8,000 steps (docs/results.md "The budget question") met the choice rule written before the
+# run at 4,000 and at 8,000 steps, and 8,000 placed 6 more trials than 4,000 (the rule's margin is 5), so
+# 8,000 it is, on one 8,000-step cosine (``with_budget``). `make run` keeps the profile's 2,000 steps to
+# stay within its time; a profile without an entry trains its own budget.
+STUDY_BUDGET_STEPS: dict[str, int] = {"cpu": 8000}
+
+
 def profile_config(profile: str) -> TrainConfig:
     """The ``TrainConfig`` (with its ``PolicyConfig``) of a named profile."""
     if profile == "paper":

@@ -78,7 +78,7 @@ def test_fruit_labels_carry_theta_on_20(run):
 def test_fruit_trials_log_both_objects_and_stages(run):
     settings, _ = run
     for split in ("primary", "heldout"):
-        log = pd.read_parquet(settings.layout().rollout(TASK, settings.profile, split, "tacit", 1))
+        log = pd.read_parquet(settings.layout().rollout(TASK, settings.run_profile, split, "tacit", 1))
         assert {"obj1_x", "obj1_y", "obj1_z", "stage_orange_lifted", "stage_lime_lifted", "eval_seed"} <= set(log)
         assert log["trial"].nunique() == 1 and set(log["eval_seed"]) == {0}
         assert log["time"].diff().dropna().round(6).eq(round(1 / 30, 6)).all()  # the task's 30 Hz
@@ -118,7 +118,7 @@ def test_each_rollout_stores_its_summary_with_what_produced_it_and_the_report_li
         assert rec["settings"]["observation"] != "unknown" and rec["provenance"]["cpu"]["model"]
         assert len(rec["provenance"]["code"]["commit"]) in (40, len("unknown"))
         assert {"stage_orange_lifted", "eval_seed"} <= set(e.trials) and len(e.trials) == 1
-        log = pd.read_parquet(settings.layout().rollout(TASK, settings.profile, split, "tacit", 1))
+        log = pd.read_parquet(settings.layout().rollout(TASK, settings.run_profile, split, "tacit", 1))
         assert set(log["run_id"]) == {rec["run_id"]}  # the per-step log names the run of its summary
         assert f"| {e.source} |" in md
     assert "## Sources" in md and "exist on this machine for: fruit heldout TACIT seed 1; fruit primary TACIT" in md

@@ -98,7 +98,7 @@ def test_handover_tacit_has_two_heads_and_46d_actions(run):
     from policies.train import load_policy
 
     settings, _, _ = run
-    policy = load_policy(settings.layout().checkpoint_dir(TASK, settings.profile, "tacit", 1) / "checkpoint.pt")
+    policy = load_policy(settings.layout().checkpoint_dir(TASK, settings.run_profile, "tacit", 1) / "checkpoint.pt")
     c = policy.config
     assert (c.arms, len(policy.heads), c.state_dim, c.action_dim, c.n_points, c.n_camera) == (2, 2, 46, 46, 2400, 600)
 
@@ -108,7 +108,7 @@ def test_handover_a1_sees_2400_camera_points(run):
     from policies.train import load_policy
 
     settings, _, _ = run
-    policy = load_policy(settings.layout().checkpoint_dir(TASK, settings.profile, "a1_dp3", 1) / "checkpoint.pt")
+    policy = load_policy(settings.layout().checkpoint_dir(TASK, settings.run_profile, "a1_dp3", 1) / "checkpoint.pt")
     c = policy.config
     assert (c.arms, len(policy.heads), c.cloud_key, c.n_points, c.action_dim) == (2, 0, "dp3_point_cloud", 2400, 46)
 
@@ -116,7 +116,7 @@ def test_handover_a1_sees_2400_camera_points(run):
 @pytest.mark.slow
 def test_handover_trial_logs_both_arms_its_stages_and_46d_actions(run):
     settings, _, executed = run
-    log = pd.read_parquet(settings.layout().rollout(TASK, settings.profile, "primary", "tacit", 1))
+    log = pd.read_parquet(settings.layout().rollout(TASK, settings.run_profile, "primary", "tacit", 1))
     arm1 = [f"{p}_{a}_arm1" for p in ("palm", "tip0", "tip1", "tip2") for a in "xyz"]
     stages = ["stage_jug_lifted", "stage_transferred", "stage_in_basket"]
     assert set(arm1 + stages) <= set(log) and not [c for c in log if c.startswith("obj1_")]

@@ -105,6 +105,7 @@ def test_two_training_partitions_never_overlap_with_a_gpu_limit_of_one(tmp_path,
                    if e.message == f"Step blocked by limit for pool {GPU_POOL}"]
         assert blocked and blocked[0].timestamp < e1
         assert instance.event_log_storage.get_concurrency_info(GPU_POOL).active_slot_count == 0  # slot released
-    for p in PARTITIONS:
-        policy, seed = p.split("|")
-        assert DataLayout(str(data)).checkpoint_dir("ball", "cpu", policy, int(seed)).joinpath("checkpoint.pt").exists()
+    for p, steps in zip(PARTITIONS, TRAIN_STEPS):
+        policy, seed = p.split("|")  # each under its budget's run profile (TacitSettings.run_profile)
+        ckpt = DataLayout(str(data)).checkpoint_dir("ball", f"cpu-{steps}steps", policy, int(seed)) / "checkpoint.pt"
+        assert ckpt.exists()

@@ -20,7 +20,7 @@ from assets.episodes import registered_episodes
 from assets.plan import ALL_EPISODES, SIM_POLICIES
 from assets.resources import TacitSettings
 from assets.stored_runs import expected_run, store_status
-from assets.study import CONTROL_TASKS, parse_parts, rollout_cells, study_cells, study_plan
+from assets.study import CONTROL_TASKS, parse_parts, rollout_cells, study_cells, study_plan, study_settings
 from assets.study_estimate import MEASURED, step_estimate, wall_seconds
 from tacit_pipeline.common.protocol import PROTOCOL
 from tacit_pipeline.common.tasks import task_names
@@ -148,6 +148,20 @@ def test_parts_select_a_subset(tmp_path):
     assert parse_parts(["table4,table6-seed3"]) == ("table4", "table6-seed3") and parse_parts([""]) == parse_parts(None)
     with pytest.raises(ValueError, match=r"^study part 'table7': expected one of table4, "):
         parse_parts(["table7"])
+
+
+def test_the_study_trains_its_profiles_budget_unless_one_is_set(tmp_path):
+    from assets.stored_runs import expected_run
+    from assets.study import study_settings
+    from policies.config import STUDY_BUDGET_STEPS
+
+    s = study_settings(paper_settings(tmp_path))
+    assert s.train_max_steps == STUDY_BUDGET_STEPS["cpu"] == 8000
+    # the cells it expects are those of that budget, on a cosine that spans it
+    run = expected_run(s, "ball", "tacit", 1, "primary")
+    assert (run.settings["budget_steps"], run.settings["schedule_steps"]) == (8000, 8000)
+    assert study_settings(paper_settings(tmp_path, train_max_steps=3000)).train_max_steps == 3000
+    assert study_settings(paper_settings(tmp_path, profile="paper")).train_max_steps == 0  # no entry: its own
 
 
 def test_estimate_counts_training_and_every_trial_at_its_horizon(tmp_path):
@@ -306,7 +320,8 @@ def test_run_all_study_skips_what_is_stored_and_commits_what_finishes(tmp_path, 
     monkeypatch.chdir(repo)
     monkeypatch.setenv("DAGSTER_HOME", str(tmp_path / "dagster_home"))
     monkeypatch.delenv("TACIT_STUDY_PARTS", raising=False)
-    s = TacitSettings()  # what run_all reads: the store "reports" under the checkout (the current directory)
+    # what run_all reads: the store "reports" under the checkout (the current directory), the study's budget
+    s = study_settings(TacitSettings())
     cells = [c for c in study_cells() if "table6-seed1" in c.parts]
     left = ("ball", "tacit", 1, "primary")
     for c in cells:

@@ -53,3 +53,17 @@ def test_a_budget_past_a_fixed_horizon_is_refused_in_one_line():
     # a fixed horizon at or past the budget is used as given
     cfg = train_config(TacitSettings(root="/nonexistent", train_lr_schedule_steps=6000), val_episodes=0, budget=5000)
     assert (cfg.total_steps, cfg.schedule_steps) == (5000, 6000)
+
+
+def test_runs_at_another_budget_keep_their_own_checkpoints_and_logs():
+    from assets.evaluation import rollout_path
+    from assets.training import checkpoint_dir
+
+    base = TacitSettings(root="/data", profile="cpu", train_max_steps=0, train_lr_schedule_steps=0)
+    study = TacitSettings(root="/data", profile="cpu", train_max_steps=8000, train_lr_schedule_steps=0)
+    fixed = TacitSettings(root="/data", profile="cpu", train_max_steps=6000, train_lr_schedule_steps=8000)
+    assert [s.run_profile for s in (base, study, fixed)] == ["cpu", "cpu-8000steps", "cpu-6000steps-lr8000"]
+    assert str(checkpoint_dir(base, "ball", "tacit", 1)) == "/data/ball/policies/cpu/tacit/seed1"
+    assert str(checkpoint_dir(study, "ball", "tacit", 1)) == "/data/ball/policies/cpu-8000steps/tacit/seed1"
+    assert str(rollout_path(study, "ball", "primary", "tacit", 1)) == \
+        "/data/ball/rollouts/cpu-8000steps/primary/tacit_seed1.parquet"
