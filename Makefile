@@ -79,11 +79,8 @@ postgres-server:
 # lint first: a tree that ruff rejects does not get tested
 # the suite in TEST_WORKERS pytest-xdist processes, one test file per worker at a time (--dist loadfile keeps each
 # file's module fixtures, the end-to-end runs, in one process); 2: this machine's cores. TEST_WORKERS=0: one process
-# TEST_THREADS: torch / OpenMP threads per worker (and per Dagster subprocess a test starts); 1 with one worker
-# per core, since OpenMP's default of one thread per core in every worker oversubscribes the cores
 TEST_WORKERS ?= 2
-TEST_THREADS ?= 1
-PYTEST := OMP_NUM_THREADS=$(TEST_THREADS) MKL_NUM_THREADS=$(TEST_THREADS) $(BIN)/python -m pytest -q -n $(TEST_WORKERS)
+PYTEST := $(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 test: lint postgres-server
 	$(PYTEST) --dist loadfile
 

@@ -17,7 +17,7 @@ from policies.closed_loop import (
 )
 from policies.diagnostics import demo_start_diagnostic
 from tacit_pipeline.common.provenance import capture_provenance
-from tacit_pipeline.common.tasks import EVAL_SEEDS, task_spec
+from tacit_pipeline.common.tasks import EVAL_SEEDS, task_names, task_spec
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation import trial_store as ts
 from tacit_pipeline.evaluation.demo_start import DemoStartConfig, plot_demo_start
@@ -33,7 +33,7 @@ from .labels import coverage_config, labels_path, observation_config
 from .plots import png_markdown
 from .raw import read_raw_manifest, sim_config
 from .resources import TacitSettings
-from .training import POLICY_PARTITIONS, checkpoint_dir, partition_policy_seed
+from .training import POLICY_PARTITIONS, checkpoint_dir, partition_policy_seed, train_config
 
 SPLITS = {"rollouts": "primary", "heldout_rollouts": "heldout"}
 
@@ -167,7 +167,7 @@ def report_inputs(settings: TacitSettings, tasks) -> tuple[pd.DataFrame | None, 
     local = read_rollout_logs(settings, tasks)
     entries = ts.read_store(settings.reports_dir, tasks)
     entries += ts.unstored_logs(local, entries)
-    summaries, sources = ts.select_sources(entries)
+    summaries, sources = ts.select_sources(entries, budget=train_config(settings, 0).total_steps)
     return ts.selected_logs(local, summaries), summaries, sources, len(local)
 
 
@@ -183,23 +183,30 @@ def report_metadata(res: dict, n_files: int, path: Path, sources: pd.DataFrame |
     return md
 
 
+def report_tasks(task: str) -> tuple[str, ...]:
+    """The tasks the report of ``task`` renders: every robot-like task (ball and peg: Table II has a column
+    pair for each, Table III a row each) for a robot-like one, else the task alone (peg_grid's Table VI)."""
+    robot_like = task_names(benchmark=False)
+    return robot_like if task in robot_like else (task,)
+
+
 def report_asset(task: str) -> dg.AssetsDefinition:
+    tasks = report_tasks(task)
+
     @dg.asset(key=[task, "report"], group_name=task, kinds={"markdown"},
-              deps=[dg.AssetKey([task, "rollouts"]), dg.AssetKey([task, "heldout_rollouts"]),
-                    dg.AssetKey([task, "label_coverage"])],
+              deps=[dg.AssetKey([t, n]) for t in tasks for n in ("rollouts", "heldout_rollouts", "label_coverage")],
               description="The paper's Tables II, III, VI, the held-out table, label coverage and the figures, "
                           "with a stage table (counts, Wilson intervals, TACIT's Fisher p) and a failure table "
                           "(last stage reached, the paper's categories) per task, from every per-trial summary "
-                          "stored under reports_dir/<task>/trials (and this machine's rollout logs that have none), "
-                          "with a Sources table; missing cells show as —.")
+                          f"stored under reports_dir/<task>/trials of {', '.join(tasks)} (and this machine's rollout "
+                          "logs that have none), with a Sources table; missing cells show as —.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         base = settings.layout().rollouts_dir(task, settings.run_profile)
-        logs, summaries, sources, n_files = report_inputs(settings, [task])
+        logs, summaries, sources, n_files = report_inputs(settings, tasks)
         context.log.info(f"{task}: report over {int(sources['used'].sum()) if len(sources) else 0} per-trial "
                          f"summaries ({len(sources)} found) and {n_files} local rollout logs")
-        coverage = {task: label_coverage(read_labels_store(labels_path(settings, task)),
-                                         coverage_config(settings, task))} \
-            if labels_path(settings, task).exists() else None
+        coverage = {t: label_coverage(read_labels_store(labels_path(settings, t)), coverage_config(settings, t))
+                    for t in tasks if labels_path(settings, t).exists()} or None
         example = None
         for pol in ("tacit", "tacit_contact", "a2_5_attention_unsupervised"):
             example = example_from_npz(base / "primary" / f"{pol}_seed1.attention.npz")

@@ -28,18 +28,24 @@ _FRUIT_RUN = ("`make sim`'s estimate inputs, measured on fruit at the 424 x 240 
 _HANDOVER_RUN = ("`make sim`'s estimate inputs, measured on handover at the 424 x 240 camera, `cpu` profile, 2-core "
                  "machine (README 'Time of make sim', handover row)")
 _MAKE_RUN = "`make run` from a fresh clone on the 2-core machine (README 'Latest results': stage times)"
+_MAKE_RUN_2 = ("`make run` from a fresh clone (ball and peg, three steps side by side) on a 2-core AMD EPYC "
+               "with AVX-512, docs/reproducibility.md")
 MEASURED: dict[str, Measured] = {
     "ball_control_step_s": Measured(
-        0.0203, "s per closed-loop control step, TACIT, one thread, idle machine",
-        "profile of one TACIT ball trial (`cpu` profile, cProfile plus timed calls, 20.3 ms per control step in "
-        "all), before the closed loop rendered the camera on demand and stepped trials in lockstep"),
+        0.0030, "core-s per closed-loop control step, TACIT (camera on demand, 10 trials in lockstep), one thread",
+        _MAKE_RUN_2 + ": TACIT ball's 30 trials, 18,030 control steps in 81 s wall beside two other steps "
+        "(x 2/3 of a core), session start-up included"),
     "fruit_control_step_s": Measured(
         0.0264, "s per closed-loop control step (2 fruit trials of 4 s, 242 steps in 6.4 s), one thread",
         _FRUIT_RUN),
     "handover_control_step_s": Measured(
         0.0442, "s per closed-loop control step (TACIT, 120 steps of 4 s in 5.3 s), one thread", _HANDOVER_RUN),
-    "train_step_s_a1": Measured(0.48, "s per training step, A1, batch 16, one thread, one arm", _FRUIT_RUN),
-    "train_step_s_tacit": Measured(0.42, "s per training step, TACIT, batch 16, one thread, one arm", _FRUIT_RUN),
+    "train_step_s_a1": Measured(0.21, "core-s per training step, A1, batch 16, one thread, one arm",
+                                _MAKE_RUN_2 + ": ball A1, 1,950 steps in 615 s wall beside two other steps (x 2/3 of a "
+                                "core); the ball learning curve to 8,000 steps gave the same (0.207)"),
+    "train_step_s_tacit": Measured(0.22, "core-s per training step, TACIT, batch 16, one thread, one arm",
+                                   _MAKE_RUN_2 + ": ball TACIT, 1,950 steps in 651 s wall beside two other steps "
+                                   "(x 2/3 of a core); the learning curve gave 0.211"),
     "two_arm_train_factor": Measured(
         1.73, "two-arm / one-arm training-step time (largest of 1.53-1.73)",
         "three runs of `make bench`'s `arms_step` (synthetic batch 16, one thread, idle machine)"),

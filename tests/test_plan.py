@@ -63,11 +63,12 @@ def test_study_listing_gives_each_step_its_estimate_and_names_the_measurements(c
     out = capsys.readouterr().out
     assert "stage 3: asset materialize -m assets.definitions --select ball/policy,ball/rollouts --partition tacit|1" \
         in out
-    assert "primary for table6-seed1 | ~20 core-min: training 2,000 steps x 0.42 s + primary 30 trials x 600 " \
-           "steps x 20.3 ms" in out
+    # the study's budget (8,000 steps) at the measured rates: 8,000 x 0.22 s + 30 x 600 x 3.0 ms = 1,814 s
+    assert "primary for table6-seed1 | ~30 core-min: training 8,000 steps x 0.22 s + primary 30 trials x 600 " \
+           "steps x 3.0 ms" in out
     assert "heldout" not in out  # the subset has no Table V cell; peg_grid's shared cell fills Table IV too
     assert "--select peg_grid/policy,peg_grid/rollouts --partition tacit|1\n    primary for table4, table6-seed1" in out
     total = [line for line in out.splitlines() if line.startswith("estimate: ")]
     assert len(total) == 1 and "core-hours at the measured rates" in total[0]
-    for name in ("ball_control_step_s = 0.0203", "fruit_control_step_s = 0.0264", "train_step_s_tacit = 0.42"):
+    for name in ("ball_control_step_s = 0.003", "fruit_control_step_s = 0.0264", "train_step_s_tacit = 0.22"):
         assert name in out

@@ -112,6 +112,11 @@ def test_other_settings_land_in_their_own_file_and_are_never_pooled(tmp_path):
     # equal trial counts: the newest wins
     _, src = ts.select_sources([e for e in ts.read_store(tmp_path, ["ball"]) if e.record["trials"] == 10])
     assert src.loc[src["used"], "source"].item() == f"ball/trials/{b.name}"
+    # a reader of another budget shows that budget's run where one exists, whatever its trial count
+    _, src = ts.select_sources(ts.read_store(tmp_path, ["ball"]), budget=4000)
+    assert src.loc[src["used"], "source"].item() == f"ball/trials/{c.name}"
+    _, src = ts.select_sources(ts.read_store(tmp_path, ["ball"]), budget=8000)  # none of it: the rule as before
+    assert src.loc[src["used"], "source"].item() == f"ball/trials/{a.name}"
 
 
 def test_a_rerun_replaces_its_file_atomically(tmp_path, monkeypatch):
@@ -182,17 +187,21 @@ def test_local_logs_fill_only_cells_without_a_stored_summary(tmp_path):
 
 def test_a_column_one_summary_lacks_is_missing_there_not_false(tmp_path):
     with_stage = _one_summary()
-    without = summarise_trials(pd.DataFrame(block("peg", "tacit", 1, 10, 10, 4)))
-    ts.write_summary(tmp_path, with_stage, task="ball", policy="tacit", seed=1, split="primary", design=DESIGN,
-                     settings=SETTINGS, provenance=PROV)
-    ts.write_summary(tmp_path, without, task="peg", policy="tacit", seed=1, split="primary", design=DESIGN,
-                     settings=SETTINGS, provenance=PROV)
+    without = summarise_trials(pd.DataFrame(block("ball", "a2_vt_fusion", 1, 10, 10, 4)))
+    other_task = summarise_trials(pd.DataFrame(block("peg", "tacit", 1, 10, 10, 4)))
+    assert "stage_touched" not in without and "stage_touched" not in other_task
+    for summary, task, policy in ((with_stage, "ball", "tacit"), (without, "ball", "a2_vt_fusion"),
+                                  (other_task, "peg", "tacit")):
+        ts.write_summary(tmp_path, summary, task=task, policy=policy, seed=1, split="primary", design=DESIGN,
+                         settings=SETTINGS, provenance=PROV)
     summaries, sources = ts.select_sources(ts.read_store(tmp_path, ["ball", "peg"]))
     assert summaries["stage_touched"].dtype == "boolean"
-    assert summaries.loc[summaries.task == "peg", "stage_touched"].isna().all()
+    assert summaries.loc[summaries.policy == "a2_vt_fusion", "stage_touched"].isna().all()
     assert int(summaries["stage_touched"].sum()) == int(with_stage["stage_touched"].sum())
-    assert sources.set_index("task").loc["peg", "lacks"] == "stage_touched"
-    assert any("lacks the column(s) stage_touched" in n for n in sources_notes(sources))
+    lacks = sources.set_index(["task", "policy"])["lacks"]
+    assert "stage_touched" in lacks.loc[("ball", "a2_vt_fusion")].split(", ")
+    assert lacks.loc[("peg", "tacit")] == ""  # ball's stages are not a column peg's summary lacks
+    assert any("lacks the column(s)" in n and "stage_touched" in n for n in sources_notes(sources))
 
 
 @pytest.mark.parametrize("edit, field, expected", [

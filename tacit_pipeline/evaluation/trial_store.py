@@ -18,8 +18,9 @@ run of another design or other settings has another digest, hence its own direct
 
 Reports read every stored summary (``read_store``) and pick one per report cell
 (``select_sources``): the no-pooling rule. A cell is a (task, split, policy, seed); summaries of
-different settings are never pooled into one cell. Where several exist, the one with the most
-trials is shown, then the newest; the others are listed as shadowed and the cell is marked.
+different settings are never pooled into one cell. Where several exist, one of the reading settings'
+budget is shown first, then the one with the most trials, then the newest; the others are listed as
+shadowed and the cell is marked.
 A per-step log of this machine whose run has no stored summary is summarised and used only for a
 cell that has no stored summary at all.
 """
@@ -299,9 +300,12 @@ def unstored_logs(logs: dict[str, pd.DataFrame], entries: list[StoredSummary]) -
     return out
 
 
-def _rank(e: StoredSummary) -> tuple:
-    """Sort key of the no-pooling rule: stored before local, most trials, newest, then by name."""
-    return (1 if e.local else 0, -int(e.record["trials"]), _neg_date(e.date), e.source)
+def _rank(e: StoredSummary, budget: int | None = None) -> tuple:
+    """Sort key of the no-pooling rule: a run of ``budget`` training steps (the reading settings' own; None:
+    any), stored before local, most trials, newest, then by name."""
+    settings = e.record.get("settings") or {}
+    other_budget = budget is not None and settings.get("budget_steps") != budget
+    return (1 if other_budget else 0, 1 if e.local else 0, -int(e.record["trials"]), _neg_date(e.date), e.source)
 
 
 def _neg_date(date: str) -> float:
@@ -311,8 +315,10 @@ def _neg_date(date: str) -> float:
         return math.inf
 
 
-def select_sources(entries: list[StoredSummary]) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The no-pooling rule: one summary per cell (task, split, policy, seed). Returns the per-trial
+def select_sources(entries: list[StoredSummary], budget: int | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The no-pooling rule: one summary per cell (task, split, policy, seed), a run trained ``budget`` steps
+    first where one exists (a report of `make run` shows its own budget's runs, the study's its), so that a
+    table compares policies of one budget wherever the store allows (``_rank``). Returns the per-trial
     rows of the chosen summaries (with ``source`` and ``run_id`` columns; a bool column that some
     chosen summary lacks becomes pandas' nullable boolean, missing there) and one row per entry
     describing it (``sources``: where it came from, what produced it, ``used``, ``shadowed_by``)."""
@@ -321,7 +327,7 @@ def select_sources(entries: list[StoredSummary]) -> tuple[pd.DataFrame, pd.DataF
         by_cell.setdefault(tuple(e.cell), []).append(e)
     chosen, rows = [], []
     for cell in sorted(by_cell, key=lambda c: tuple(map(str, c))):
-        ranked = sorted(by_cell[cell], key=_rank)
+        ranked = sorted(by_cell[cell], key=lambda e: _rank(e, budget))
         chosen.append(ranked[0])
         for i, e in enumerate(ranked):
             rows.append(_source_row(e, cell, used=i == 0, shadowed_by="" if i == 0 else ranked[0].source,
@@ -333,7 +339,12 @@ def select_sources(entries: list[StoredSummary]) -> tuple[pd.DataFrame, pd.DataF
         frames.append(t)
     summaries = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
     bools = {c for t in frames for c in t.columns if column_kind(t[c]) == "bool"}
-    lacks = {e.source: ", ".join(c for c in summaries.columns if c not in t.columns) for e, t in zip(chosen, frames)}
+    # a column another shown summary of the same task has (another task's stage columns are not missing here)
+    task_columns: dict[str, dict[str, None]] = {}
+    for e, t in zip(chosen, frames):
+        task_columns.setdefault(str(e.cell[0]), {}).update(dict.fromkeys(t.columns))
+    lacks = {e.source: ", ".join(c for c in task_columns[str(e.cell[0])] if c not in t.columns)
+             for e, t in zip(chosen, frames)}
     for c in bools:
         if summaries[c].isna().any():  # a column some chosen summary lacks: missing there, never True or False
             summaries[c] = summaries[c].astype("boolean")
