@@ -172,7 +172,8 @@ def test_estimate_counts_training_and_every_trial_at_its_horizon(tmp_path):
     trained = step_estimate(s, ("ball/policy,ball/rollouts", "tacit|1"), trained=True)
     assert trained.seconds == pytest.approx(30 * 600 * MEASURED["ball_control_step_s"].value)
     two = step_estimate(s, ("handover/policy,handover/rollouts", "a1_dp3|1"))
-    assert two.seconds == pytest.approx(2000 * MEASURED["train_step_s_a1"].value * 1.73 + 90 * 900 * 0.0442) and "two arms" in two.basis
+    expected_two = 2000 * MEASURED["train_step_s_a1"].value * 1.73 + 90 * 900 * 0.0442
+    assert two.seconds == pytest.approx(expected_two) and "two arms" in two.basis
     assert wall_seconds([[100.0, 100.0, 100.0], [50.0]], parallel=2) == pytest.approx(150 + 50)
 
 
