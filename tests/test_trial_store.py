@@ -112,11 +112,14 @@ def test_other_settings_land_in_their_own_file_and_are_never_pooled(tmp_path):
     # equal trial counts: the newest wins
     _, src = ts.select_sources([e for e in ts.read_store(tmp_path, ["ball"]) if e.record["trials"] == 10])
     assert src.loc[src["used"], "source"].item() == f"ball/trials/{b.name}"
-    # a reader of another budget shows that budget's run where one exists, whatever its trial count
-    _, src = ts.select_sources(ts.read_store(tmp_path, ["ball"]), budget=4000)
-    assert src.loc[src["used"], "source"].item() == f"ball/trials/{c.name}"
-    _, src = ts.select_sources(ts.read_store(tmp_path, ["ball"]), budget=8000)  # none of it: the rule as before
-    assert src.loc[src["used"], "source"].item() == f"ball/trials/{a.name}"
+    # a report of one budget shows runs of that budget only, whatever their trial count; the rest are listed
+    summaries, src = ts.select_sources(ts.read_store(tmp_path, ["ball"]), budget=4000)
+    assert src.loc[src["used"], "source"].item() == f"ball/trials/{c.name}" and len(summaries) == 10
+    assert set(src.loc[~src["used"], "shadowed_by"]) == {ts.OTHER_BUDGET}
+    assert any("2 stored summaries of another training budget (2000 steps) are not shown" in n
+               for n in sources_notes(src))
+    summaries, src = ts.select_sources(ts.read_store(tmp_path, ["ball"]), budget=8000)  # none of that budget
+    assert summaries.empty and not src["used"].any() and len(src) == 3
 
 
 def test_a_rerun_replaces_its_file_atomically(tmp_path, monkeypatch):

@@ -18,9 +18,9 @@ run of another design or other settings has another digest, hence its own direct
 
 Reports read every stored summary (``read_store``) and pick one per report cell
 (``select_sources``): the no-pooling rule. A cell is a (task, split, policy, seed); summaries of
-different settings are never pooled into one cell. Where several exist, one of the reading settings'
-budget is shown first, then the one with the most trials, then the newest; the others are listed as
-shadowed and the cell is marked.
+different settings are never pooled into one cell, and a report shows only runs of its settings' training
+budget. Where several exist, the one with the most trials is shown, then the newest; the others are listed
+as shadowed and the cell is marked.
 A per-step log of this machine whose run has no stored summary is summarised and used only for a
 cell that has no stored summary at all.
 """
@@ -300,12 +300,18 @@ def unstored_logs(logs: dict[str, pd.DataFrame], entries: list[StoredSummary]) -
     return out
 
 
-def _rank(e: StoredSummary, budget: int | None = None) -> tuple:
-    """Sort key of the no-pooling rule: a run of ``budget`` training steps (the reading settings' own; None:
-    any), stored before local, most trials, newest, then by name."""
-    settings = e.record.get("settings") or {}
-    other_budget = budget is not None and settings.get("budget_steps") != budget
-    return (1 if other_budget else 0, 1 if e.local else 0, -int(e.record["trials"]), _neg_date(e.date), e.source)
+def _rank(e: StoredSummary) -> tuple:
+    """Sort key of the no-pooling rule: stored before local, most trials, newest, then by name."""
+    return (1 if e.local else 0, -int(e.record["trials"]), _neg_date(e.date), e.source)
+
+
+OTHER_BUDGET = "another budget"  # ``shadowed_by`` of a summary left out for its training budget
+
+
+def budget_of(e: StoredSummary) -> int | None:
+    """The training budget (steps) a summary's checkpoint was trained for; None where unrecorded (a local log)."""
+    b = (e.record.get("settings") or {}).get("budget_steps")
+    return int(b) if isinstance(b, (int, float)) and not isinstance(b, bool) else None
 
 
 def _neg_date(date: str) -> float:
@@ -316,18 +322,22 @@ def _neg_date(date: str) -> float:
 
 
 def select_sources(entries: list[StoredSummary], budget: int | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The no-pooling rule: one summary per cell (task, split, policy, seed), a run trained ``budget`` steps
-    first where one exists (a report of `make run` shows its own budget's runs, the study's its), so that a
-    table compares policies of one budget wherever the store allows (``_rank``). Returns the per-trial
+    """The no-pooling rule: one summary per cell (task, split, policy, seed) and, with ``budget``, only runs
+    trained for ``budget`` steps (a report compares policies of one budget: `make run`'s report its 2,000-step
+    runs, the study's its 8,000-step ones; the others are listed with ``shadowed_by`` ``OTHER_BUDGET``).
+    Among a cell's summaries: ``_rank``. Returns the per-trial
     rows of the chosen summaries (with ``source`` and ``run_id`` columns; a bool column that some
     chosen summary lacks becomes pandas' nullable boolean, missing there) and one row per entry
     describing it (``sources``: where it came from, what produced it, ``used``, ``shadowed_by``)."""
     by_cell: dict[tuple, list[StoredSummary]] = {}
-    for e in entries:
-        by_cell.setdefault(tuple(e.cell), []).append(e)
     chosen, rows = [], []
+    for e in entries:
+        if budget is not None and budget_of(e) not in (None, budget):  # never in a table of another budget
+            rows.append(_source_row(e, tuple(e.cell), used=False, shadowed_by=OTHER_BUDGET, candidates=1))
+        else:
+            by_cell.setdefault(tuple(e.cell), []).append(e)
     for cell in sorted(by_cell, key=lambda c: tuple(map(str, c))):
-        ranked = sorted(by_cell[cell], key=lambda e: _rank(e, budget))
+        ranked = sorted(by_cell[cell], key=_rank)
         chosen.append(ranked[0])
         for i, e in enumerate(ranked):
             rows.append(_source_row(e, cell, used=i == 0, shadowed_by="" if i == 0 else ranked[0].source,
@@ -350,6 +360,7 @@ def select_sources(entries: list[StoredSummary], budget: int | None = None) -> t
             summaries[c] = summaries[c].astype("boolean")
     for r in rows:
         r["lacks"] = lacks.get(r["source"], "") if r["used"] else ""
+    rows.sort(key=lambda r: (tuple(str(r[f]) for f in CELL_FIELDS), not r["used"]))
     return summaries, pd.DataFrame(rows, columns=SOURCE_FIELDS)
 
 

@@ -15,6 +15,7 @@ from tacit_pipeline.evaluation.report.config import (
     _task_name,
 )
 from tacit_pipeline.evaluation.report.views import _measures
+from tacit_pipeline.evaluation.trial_store import OTHER_BUDGET
 
 SHADOW_MARK = "†"  # a cell for which summaries of other settings exist that it does not pool
 
@@ -49,7 +50,8 @@ def table_sources(sources: pd.DataFrame | None) -> pd.DataFrame:
         cpu = MISSING if not isinstance(r["cpu"], str) else f"{r['cpu']} ({r['isa']})"
         budget = MISSING if r["budget_steps"] is None or pd.isna(r["budget_steps"]) else \
             f"{r['budget_steps']} of {r['schedule_steps']}"
-        used = "yes" if r["used"] else f"no (the cell shows {r['shadowed_by']})"
+        used = "yes" if r["used"] else ("no (another training budget)" if r["shadowed_by"] == OTHER_BUDGET
+                                         else f"no (the cell shows {r['shadowed_by']})")
         rows.append([str(int(r["trials"])), r["source"], commit, date, cpu,
                      r["torch"] if isinstance(r["torch"], str) else MISSING,
                      r["profile"] if isinstance(r["profile"], str) else MISSING, budget, _design_text(r["design"]),
@@ -71,6 +73,14 @@ def sources_notes(sources: pd.DataFrame | None) -> list[str]:
                    + "; ".join(f"{o['source']} ({int(o['trials'])} trials)" for _, o in others.iterrows()) + ".")
     for _, r in sources[sources["used"] & (sources["lacks"] != "")].iterrows():
         out.append(f"{r['source']} lacks the column(s) {r['lacks']}: missing for {_cell_text(r)}.")
+    other = sources[sources["shadowed_by"] == OTHER_BUDGET]
+    if len(other):
+        shown = sorted({int(b) for b in sources.loc[sources["used"], "budget_steps"].dropna()})
+        out.append(f"{len(other)} stored summar{'y' if len(other) == 1 else 'ies'} of another training budget "
+                   f"({', '.join(sorted({str(b) for b in other['budget_steps']}))} steps) "
+                   f"{'is' if len(other) == 1 else 'are'} not shown: the tables compare runs of one budget"
+                   + (f" ({', '.join(map(str, shown))} steps)" if shown else "")
+                   + "; a report rendered with that budget's settings shows them.")
     return out
 
 
