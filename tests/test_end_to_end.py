@@ -101,13 +101,14 @@ def test_train_rollout_report(labelled, env):
     for k in range(1, 6):  # every finished trial is logged (5 placements x 1 trial x 1 session)
         assert f"trial {k}/5 of session 0" in out
     assert "from the start of sim_ball_000" in out  # closed loop from a demonstration's initial state
-    ckpt = labelled / "policies" / "cpu" / "tacit" / "seed1" / "checkpoint.pt"
+    run_profile = "cpu-4steps"  # TACIT_TRAIN_MAX_STEPS=4: the run profile a set budget gets (TacitSettings.run_profile)
+    ckpt = labelled / "policies" / run_profile / "tacit" / "seed1" / "checkpoint.pt"
     assert ckpt.exists()
     import torch
 
     history = torch.load(ckpt, map_location="cpu", weights_only=False)["loss_history"]
     assert {"val_diffusion", "val_first_action_err", "train_first_action_err"} <= set(history[-1])
-    logs = pd.read_parquet(labelled / "rollouts" / "cpu" / "primary" / "tacit_seed1.parquet")
+    logs = pd.read_parquet(labelled / "rollouts" / run_profile / "primary" / "tacit_seed1.parquet")
     assert sorted(logs.placement.unique()) == [0, 1, 2, 3, 4]
     assert logs.groupby("trial").time.max().max() <= 1.5 + 1e-6
     assert np.isfinite(logs.loc[logs.replan, "attn_peak_x"]).all()

@@ -351,7 +351,9 @@ def test_one_traced_unet_serves_every_batch_size_and_per_sample_noise_matches_ba
     a = traced.predict_action(two, generator=gens((7, 8)))["action"]
     b = eager.predict_action(two, generator=gens((7, 8)))["action"]
     assert len(traced.__dict__["_traced"]) == 1  # no second trace for the smaller batch
-    torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    # the trace and the eager module at one batch size: the same arithmetic, but the trace's kernels may sum in
+    # another order (1.2e-6 seen in 1 of 920 actions on an AVX-512 EPYC, none on an AVX2 one), hence 1e-5
+    torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
     # batch 2 against batch 1: the same noise, GEMMs summed in another order over 10 DDIM steps (differences
     # up to ~1e-6 seen, in actions of order 1 here), hence 1e-5
     for i, seed in enumerate((7, 8)):
