@@ -59,8 +59,8 @@ sim: env $(DAGSTER_HOME)/dagster.yaml
 
 # the paper's study, resumable: Tables IV and V (the cells of `make sim`) and Table VI's three-seed controls on ball
 # and peg_grid, seed 1 of every cell first; a rollout whose summary is stored is skipped (docs/study.md).
-# STUDY_FLAGS adds options, e.g. STUDY_FLAGS="--only table6-seed1 --commit-results"; `--list` prints the plan and
-# its time estimate
+# STUDY_FLAGS adds options, e.g. STUDY_FLAGS="--only table6-seed1 --tasks peg_grid --commit-results"; `--list`
+# prints the plan and its time estimate
 STUDY_FLAGS ?=
 study: env $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m assets.run_all --plan study $(STUDY_FLAGS)

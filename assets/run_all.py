@@ -139,7 +139,7 @@ def print_study(sp, settings, jobs: int) -> None:
     from .study_estimate import measurements_text, step_estimate, wall_seconds
     from .training import checkpoint_dir
 
-    print(f"study plan, parts: {', '.join(sp.parts)}")
+    print(f"study plan, parts: {', '.join(sp.parts)}; tasks: {', '.join(sp.tasks) if sp.tasks else 'all'}")
     stage_secs, unknown = [], 0
     for i, stage in enumerate(sp.stages):
         secs = []
@@ -193,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", action="append", metavar="PARTS",
                     help="study plan: only these parts, comma-separated (table4, table5, table6-seed1, table6-seed2, "
                          "table6-seed3, reports; sim, table6, all); default: $TACIT_STUDY_PARTS, else all")
+    ap.add_argument("--tasks", action="append", metavar="TASKS",
+                    help="study plan: only the cells of these tasks, comma-separated (e.g. peg_grid); default: "
+                         "$TACIT_STUDY_TASKS, else every task")
     ap.add_argument("--rerun", action="store_true",
                     help="study plan: run every selected step, even where its summaries are stored")
     ap.add_argument("--commit-results", action="store_true",
@@ -201,10 +204,10 @@ def main(argv: list[str] | None = None) -> int:
                          "other staged changes")
     args = ap.parse_args(argv)
     from .plan import stages
-    from .study import PARTS_ENV
+    from .study import PARTS_ENV, TASKS_ENV
 
-    if args.only and args.plan != "study":
-        ap.error("--only selects parts of --plan study")
+    if (args.only or args.tasks) and args.plan != "study":
+        ap.error("--only and --tasks select parts of --plan study")
     sp, step_env = None, None
     if args.plan == "study":
         from .resources import TacitSettings
@@ -213,7 +216,8 @@ def main(argv: list[str] | None = None) -> int:
         settings = study_settings(TacitSettings())
         step_env = {"TACIT_TRAIN_MAX_STEPS": str(settings.train_max_steps)}  # every step trains the study's budget
         try:
-            sp = study_plan(settings, args.only or os.environ.get(PARTS_ENV, "").split(","), resume=not args.rerun)
+            sp = study_plan(settings, args.only or os.environ.get(PARTS_ENV, "").split(","), resume=not args.rerun,
+                            tasks=args.tasks or os.environ.get(TASKS_ENV, "").split(","))
         except ValueError as exc:
             raise SystemExit(str(exc)) from None
         plan = sp.stages

@@ -16,7 +16,9 @@ Resume: a cell whose summary the store already holds for the current design and 
 (``stored_runs``) is left out of its step, and a step with no cell left is skipped; the data stages
 keep only the tasks with a step left. ``--only`` (``TACIT_STUDY_PARTS``) selects parts: ``table4``,
 ``table5``, ``table6-seed1``, ``table6-seed2``, ``table6-seed3``, ``reports``; ``sim`` = table4 and
-table5, ``table6`` = its three seeds, ``all`` = everything.
+table5, ``table6`` = its three seeds, ``all`` = everything. ``--tasks`` (``TACIT_STUDY_TASKS``) keeps the cells of
+some tasks only (``peg_grid``: its Table IV and V cells and its Table VI columns), so that one task's
+rows finish before the study spends its time on the others.
 
 Budget: every policy of the study trains ``policies.config.STUDY_BUDGET_STEPS`` of its profile (8,000 steps
 in the ``cpu`` profile, chosen from the ball learning curve) unless ``TACIT_TRAIN_MAX_STEPS`` sets one
@@ -37,6 +39,7 @@ PARTS = ("table4", "table5", "table6-seed1", "table6-seed2", "table6-seed3", "re
 ALIASES = {"sim": ("table4", "table5"), "table6": ("table6-seed1", "table6-seed2", "table6-seed3"), "all": PARTS}
 SIM_SEED = 1  # Tables IV and V: training seed 1 (the sim plan's)
 PARTS_ENV = "TACIT_STUDY_PARTS"
+TASKS_ENV = "TACIT_STUDY_TASKS"
 
 
 def control_design() -> tuple[tuple[str, ...], tuple[int, ...]]:
@@ -119,6 +122,25 @@ def parse_parts(values) -> tuple[str, ...]:
     return tuple(p for p in PARTS if p in out)
 
 
+def study_tasks() -> tuple[str, ...]:
+    """The tasks with a cell in the study: the benchmark's (Tables IV, V), then Table VI's not among them."""
+    return tuple(dict.fromkeys(task_names(benchmark=True) + CONTROL_TASKS))
+
+
+def parse_tasks(values) -> tuple[str, ...] | None:
+    """The tasks named by ``values`` (a name, a comma-separated list or a list of either), in
+    ``study_tasks`` order; None or empty: None (every task). A task without a study cell is a one-line error."""
+    if isinstance(values, str):
+        values = [values]
+    names = {n.strip() for v in (values or []) for n in str(v).split(",") if n.strip()}
+    if not names:
+        return None
+    known = study_tasks()
+    for n in sorted(names - set(known)):
+        raise ValueError(f"study task {n!r}: expected one of {', '.join(known)}")
+    return tuple(t for t in known if t in names)
+
+
 def study_cells() -> list[Cell]:
     """Every cell of Tables IV, V and VI, a cell that two tables share once (with both parts)."""
     policies, seeds = control_design()
@@ -140,13 +162,15 @@ def study_cells() -> list[Cell]:
     return list(cells.values())
 
 
-def study_steps(parts=None) -> list[StudyStep]:
-    """The cells of ``parts`` grouped into steps (one per task, policy and seed), in design order."""
+def study_steps(parts=None, tasks=None) -> list[StudyStep]:
+    """The cells of ``parts`` (of ``tasks``; None: every task) grouped into steps (one per task, policy and
+    seed), in design order."""
     chosen = set(parse_parts(parts))
+    kept = parse_tasks(tasks)
     order = list(split_assets())
     steps: dict[tuple, list[Cell]] = {}
     for c in study_cells():
-        if chosen & set(c.parts):
+        if chosen & set(c.parts) and (kept is None or c.task in kept):
             steps.setdefault((c.task, c.policy, c.seed), []).append(c)
     return [StudyStep(*k, cells=tuple(sorted(v, key=lambda c: order.index(c.split)))) for k, v in steps.items()]
 
@@ -175,12 +199,16 @@ def rollout_cells(selection: str, partition: str | None) -> list[tuple[str, str,
     return out
 
 
-def report_steps(parts) -> list[Step]:
-    """The reports that render the tables of ``parts``: each Table VI task's report, the benchmark's."""
+def report_steps(parts, tasks=None) -> list[Step]:
+    """The reports that render the tables of ``parts``: each Table VI task's report (of ``tasks``; None: every
+    task), the benchmark's (where ``tasks`` holds a benchmark task)."""
     chosen = set(parse_parts(parts))
-    tasks = [t for t in CONTROL_TASKS if "reports" in chosen or any(p.startswith("table6") for p in chosen)]
-    bench = "reports" in chosen or bool(chosen & {"table4", "table5"})
-    return [(f"{t}/report", None) for t in tasks] + ([("benchmark/report", None)] if bench else [])
+    kept = parse_tasks(tasks) or study_tasks()
+    controls = [t for t in CONTROL_TASKS if t in kept
+                and ("reports" in chosen or any(p.startswith("table6") for p in chosen))]
+    bench = ("reports" in chosen or bool(chosen & {"table4", "table5"})) \
+        and bool(set(kept) & set(task_names(benchmark=True)))
+    return [(f"{t}/report", None) for t in controls] + ([("benchmark/report", None)] if bench else [])
 
 
 @dataclass
@@ -193,6 +221,7 @@ class StudyPlan:
     skipped: list[tuple[StudyStep, list[str]]] = field(default_factory=list)  # every cell stored
     narrowed: list[tuple[StudyStep, list[str]]] = field(default_factory=list)  # some cells stored
     status: dict[tuple, object] = field(default_factory=dict)  # cell key -> stored_runs.StoreStatus
+    tasks: tuple[str, ...] | None = None  # the tasks kept; None: every task
 
 
 def study_settings(settings: TacitSettings) -> TacitSettings:
@@ -205,13 +234,14 @@ def study_settings(settings: TacitSettings) -> TacitSettings:
     return settings.model_copy(update={"train_max_steps": budget})
 
 
-def study_plan(settings: TacitSettings, parts=None, resume: bool = True) -> StudyPlan:
-    """The study plan for ``parts``; with ``resume``, without the cells whose summary is stored."""
+def study_plan(settings: TacitSettings, parts=None, resume: bool = True, tasks=None) -> StudyPlan:
+    """The study plan for ``parts`` of ``tasks`` (None: every task); with ``resume``, without the cells whose
+    summary is stored."""
     from .stored_runs import expected_run, store_status
 
     parts = parse_parts(parts)
-    ordered = order_steps(study_steps(parts), settings)
-    plan = StudyPlan(parts=parts, stages=[], steps=[])
+    ordered = order_steps(study_steps(parts, tasks), settings)
+    plan = StudyPlan(parts=parts, stages=[], steps=[], tasks=parse_tasks(tasks))
     for s in ordered:
         if not resume:
             plan.steps.append(s)
@@ -226,11 +256,11 @@ def study_plan(settings: TacitSettings, parts=None, resume: bool = True) -> Stud
         if done:
             plan.narrowed.append((replace(s, cells=left), done))
         plan.steps.append(replace(s, cells=left))
-    tasks = list(dict.fromkeys(s.task for s in plan.steps))  # in the order of their first step
-    plan.stages = data_stages(tuple(tasks)) if tasks else []
+    trained = tuple(dict.fromkeys(s.task for s in plan.steps))  # in the order of their first step
+    plan.stages = data_stages(trained) if trained else []
     for seed in sorted({s.seed for s in plan.steps}):
         plan.stages.append([s.step for s in plan.steps if s.seed == seed])
-    reports = report_steps(parts)
+    reports = report_steps(parts, tasks)
     if reports:
         plan.stages.append(reports)
     return plan

@@ -20,7 +20,7 @@ from assets.episodes import registered_episodes
 from assets.plan import ALL_EPISODES, SIM_POLICIES
 from assets.resources import TacitSettings
 from assets.stored_runs import expected_run, store_status
-from assets.study import CONTROL_TASKS, parse_parts, rollout_cells, study_cells, study_plan, study_settings
+from assets.study import CONTROL_TASKS, parse_parts, parse_tasks, rollout_cells, study_cells, study_plan, study_settings
 from assets.study_estimate import MEASURED, step_estimate, wall_seconds
 from tacit_pipeline.common.protocol import PROTOCOL
 from tacit_pipeline.common.tasks import task_names
@@ -148,6 +148,29 @@ def test_parts_select_a_subset(tmp_path):
     assert parse_parts(["table4,table6-seed3"]) == ("table4", "table6-seed3") and parse_parts([""]) == parse_parts(None)
     with pytest.raises(ValueError, match=r"^study part 'table7': expected one of table4, "):
         parse_parts(["table7"])
+
+
+def test_tasks_keep_one_tasks_cells_of_every_table(tmp_path):
+    s = paper_settings(tmp_path)
+    plan = study_plan(s, "all", resume=False, tasks=["peg_grid"])
+    steps = [st for stage in rollout_steps(plan) for st in stage]
+    assert {sel.split("/")[0] for sel, _ in steps} == {"peg_grid"}
+    cells = {c for sel, part in steps for c in rollout_cells(sel, part)}
+    want = {c.key for c in study_cells() if c.task == "peg_grid"}  # Table IV, V and VI cells of peg_grid
+    assert cells == want and len(want) == 3 * 2 + 3 * 4 - 2  # A1/A2/TACIT x 2 splits + 4 columns x 3 seeds - shared
+    assert plan.stages[0] == [("peg_grid/raw_demonstrations", None)]  # no other task's data
+    assert plan.stages[-1] == [("peg_grid/report", None), ("benchmark/report", None)]
+    ball = study_plan(s, "table6-seed1,reports", resume=False, tasks="ball")
+    assert ball.stages[-1] == [("ball/report", None)]  # ball is no benchmark task: no benchmark report
+    assert parse_tasks(["fruit, ball", "fruit"]) == ("fruit", "ball") and parse_tasks([""]) is None
+    with pytest.raises(ValueError, match=r"^study task 'peg': expected one of fruit, "):
+        parse_tasks("peg")  # peg is make run's task, in no table of the study
+
+
+def test_run_all_tasks_is_for_the_study_plan_alone(capsys):
+    with pytest.raises(SystemExit):
+        run_all.main(["--tasks", "peg_grid", "--list"])
+    assert "--only and --tasks select parts of --plan study" in capsys.readouterr().err
 
 
 def test_the_study_trains_its_profiles_budget_unless_one_is_set(tmp_path):
