@@ -24,8 +24,15 @@ CURVE_POLICIES = dg.StaticPartitionsDefinition(list(ALL_POLICY_NAMES))
 CURVE_SEED = 1  # the primary training seed (paper §IV-C)
 
 
+def curve_profile(settings: TacitSettings) -> str:
+    """The directory name of the curves: the profile, tagged with the training-step option where it is not the
+    baseline (a side-by-side curve of an option keeps its own runs beside the baseline's)."""
+    option = settings.step_option()
+    return settings.profile if option == "baseline" else f"{settings.profile}-{option}"
+
+
 def curve_dir(settings: TacitSettings, task: str, policy: str) -> Path:
-    return settings.layout().curve_dir(task, settings.profile, policy)
+    return settings.layout().curve_dir(task, curve_profile(settings), policy)
 
 
 def curve_rollout_config(settings: TacitSettings, task: str) -> RolloutConfig:
@@ -42,7 +49,7 @@ def curve_rollout_config(settings: TacitSettings, task: str) -> RolloutConfig:
 
 def read_curves(settings: TacitSettings, task: str) -> pd.DataFrame | None:
     """Every learning-curve table of ``task`` that exists (one per policy), concatenated."""
-    files = sorted(settings.layout().curves_dir(task, settings.profile).glob("*/learning_curve.csv"))
+    files = sorted(settings.layout().curves_dir(task, curve_profile(settings)).glob("*/learning_curve.csv"))
     return pd.concat([pd.read_csv(f) for f in files], ignore_index=True) if files else None
 
 
@@ -76,10 +83,12 @@ def curves_asset(task: str) -> dg.AssetsDefinition:
         csv = out / "learning_curve.csv"
         from tacit_pipeline.common.atomic import atomic_write_bytes
 
+        curves = curves.assign(step_option=settings.step_option())  # the training step it measured
         atomic_write_bytes(csv, curves.to_csv(index=False).encode())
         n = len(rc.session_seeds) * len(rc.placements) * rc.trials_per_placement
         return dg.MaterializeResult(metadata={
             "policy": policy, "budgets": ", ".join(map(str, settings.curve_budgets)), "trials_per_snapshot": n,
+            "step_option": settings.step_option(),
             "table": dg.MetadataValue.md(table_learning_curves(curves).to_markdown(index=False)),
             "plot": png_markdown(figure_png(plot_learning_curves(curves, f"{task} {policy}")), "learning curve"),
             "path": dg.MetadataValue.path(str(csv)),

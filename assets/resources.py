@@ -58,6 +58,10 @@ class TacitSettings(dg.ConfigurableResource):
     # to a larger budget (a policy's train_max_steps, a learning curve's largest); > 0: fixed, a budget past it refused
     train_lr_schedule_steps: int = int(os.environ.get("TACIT_LR_SCHEDULE_STEPS", "0"))
     train_checkpoint_every: int = int(os.environ.get("TACIT_TRAIN_CHECKPOINT_EVERY", "0"))  # steps; 0: the profile's
+    # the training step's speed option, every policy alike (policies.step_options): "auto" (an option a side-by-side
+    # learning curve showed not worse, where it is measured faster on this CPU; else the baseline), "baseline" or
+    # an option by name (max_pool, bf16, max_pool+bf16)
+    train_step_option: str = os.environ.get("TACIT_TRAIN_STEP_OPTION", "auto")
     # ignore a checkpoint of other settings and train from step 0
     train_restart: bool = os.environ.get("TACIT_TRAIN_RESTART", "0").lower() in ("1", "true", "yes")
     observe_every: int = 50  # training steps per context.log line / AssetObservation
@@ -127,13 +131,24 @@ class TacitSettings(dg.ConfigurableResource):
         """The profile's directory name under ``policies/`` and ``rollouts/``: the profile, tagged with the
         step budget and schedule horizon where settings fix them (``cpu-8000steps``, ``cpu-6000steps-lr8000``),
         so that runs of one profile at different budgets (`make run`'s and the study's) keep their own
-        checkpoints and trial logs instead of one refusing to resume the other's."""
+        checkpoints and trial logs instead of one refusing to resume the other's; and with the training-step
+        option where it is not the baseline (``cpu-8000steps-max_pool+bf16``)."""
         tag = self.profile
         if self.train_max_steps > 0:
             tag += f"-{self.train_max_steps}steps"
         if self.train_lr_schedule_steps > 0:
             tag += f"-lr{self.train_lr_schedule_steps}"
+        option = self.step_option()
+        if option != "baseline":
+            tag += f"-{option}"
         return tag
+
+    def step_option(self) -> str:
+        """The training-step option of this run: ``train_step_option`` resolved on this machine
+        (``policies.step_options.machine_choice``; ``auto`` is measured once and kept in the data root)."""
+        from policies.step_options import machine_choice
+
+        return machine_choice(self.layout().step_option_choice(), self.train_step_option)
 
     def task_dir(self, task: str) -> Path:
         return self.layout().task_dir(task)

@@ -7,6 +7,7 @@ import pandas as pd
 
 from policies.config import POLICY_NAMES, TrainConfig, profile_config, with_budget
 from policies.plots import plot_loss_curve
+from policies.step_options import BASELINE, apply_step_option
 from policies.train import train
 
 from .compute import GPU_POOL, GPU_STEP_TAGS
@@ -43,7 +44,11 @@ def train_config(settings: TacitSettings, val_episodes: int, budget: int | None 
         changes.update(val_episodes=val_episodes, val_every=settings.val_every)
     if budget is None and settings.train_max_steps > 0:
         budget = settings.train_max_steps
-    return with_budget(dataclasses.replace(cfg, **changes), budget, settings.train_lr_schedule_steps)
+    cfg = dataclasses.replace(cfg, **changes)
+    option = settings.step_option()
+    if option != BASELINE:  # a speed option of the step (policies.step_options); it is part of the identity
+        cfg = apply_step_option(cfg, option)
+    return with_budget(cfg, budget, settings.train_lr_schedule_steps)
 
 
 def checkpoint_dir(settings: TacitSettings, task: str, policy: str, seed: int) -> Path:

@@ -19,6 +19,10 @@ class DataLayout:
     def task_dir(self, task: str) -> Path:
         return Path(self.root) / task
 
+    def step_option_choice(self) -> Path:
+        """This machine's measured choice of a training-step option (``policies.step_options.machine_choice``)."""
+        return Path(self.root) / "step_option.json"
+
     def raw_dir(self, task: str) -> Path:
         """Simulated raw episodes (``<episode>.zarr``)."""
         return self.task_dir(task) / "raw"
