@@ -92,4 +92,4 @@ def test_settings_carry_the_option_into_config_profile_and_curves(tmp_path):
     assert not cfg0.autocast_bf16 and cfg0.policy.pointnet_pool == "amax"
     assert base.run_profile == "cpu-8000steps" and curve_profile(base) == "cpu"
     with pytest.raises(ValueError, match=r"^train step option 'fast': expected auto or one of baseline, max_pool"):
-        TacitSettings(root=str(tmp_path), train_step_option="fast").run_profile
+        TacitSettings(root=str(tmp_path), train_step_option="fast").step_option()
