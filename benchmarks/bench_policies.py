@@ -34,6 +34,7 @@ from typing import Callable
 import torch
 
 from policies import make_policy
+from policies.step_options import STEP_OPTIONS as TRAIN_STEP_OPTIONS
 from policies.synthetic import batch_stats as _stats
 from policies.synthetic import synthetic_batch
 
@@ -105,12 +106,10 @@ def interleaved_times(keys: list, step: Callable, steps: int, rounds: int) -> di
     return times
 
 
-# name -> (PolicyConfig changes, bf16 autocast, torch threads); "baseline" is the eager fp32 step
+# name -> (PolicyConfig changes, bf16 autocast, torch threads): the training-step options of
+# policies.step_options at one thread, and the baseline at two threads; "baseline" is the eager fp32 step
 STEP_OPTIONS: dict[str, tuple[dict, bool, int]] = {
-    "baseline": ({}, False, 1),
-    "max_pool": ({"pointnet_pool": "max"}, False, 1),
-    "bf16": ({}, True, 1),
-    "max_pool+bf16": ({"pointnet_pool": "max"}, True, 1),
+    **{name: ({"pointnet_pool": o.pointnet_pool}, o.autocast_bf16, 1) for name, o in TRAIN_STEP_OPTIONS.items()},
     "baseline@2threads": ({}, False, 2),
 }
 
