@@ -214,7 +214,9 @@ def main(argv: list[str] | None = None) -> int:
         from .study import study_plan, study_settings
 
         settings = study_settings(TacitSettings())
-        step_env = {"TACIT_TRAIN_MAX_STEPS": str(settings.train_max_steps)}  # every step trains the study's budget
+        # every step trains the study's budget with the study's step option
+        step_env = {"TACIT_TRAIN_MAX_STEPS": str(settings.train_max_steps),
+                    "TACIT_TRAIN_STEP_OPTION": settings.train_step_option}
         try:
             sp = study_plan(settings, args.only or os.environ.get(PARTS_ENV, "").split(","), resume=not args.rerun,
                             tasks=args.tasks or os.environ.get(TASKS_ENV, "").split(","))

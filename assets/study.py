@@ -28,7 +28,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from policies.config import STUDY_BUDGET_STEPS
+from policies.config import STUDY_BUDGET_STEPS, STUDY_STEP_OPTION
+from policies.step_options import AUTO
 from tacit_pipeline.common.tasks import task_names
 
 from .plan import SIM_POLICIES, Step, data_stages
@@ -226,12 +227,17 @@ class StudyPlan:
 
 def study_settings(settings: TacitSettings) -> TacitSettings:
     """The settings the study runs with: ``settings`` with its profile's study budget
-    (``policies.config.STUDY_BUDGET_STEPS``) where no budget is set (``train_max_steps`` 0); a budget set
-    with ``TACIT_TRAIN_MAX_STEPS`` stays. ``run_all`` passes the result to every step it starts."""
+    (``policies.config.STUDY_BUDGET_STEPS``) where no budget is set (``train_max_steps`` 0), and the study's
+    training-step option (``STUDY_STEP_OPTION``) where ``train_step_option`` is ``auto``; a budget or an option
+    set (``TACIT_TRAIN_MAX_STEPS``, ``TACIT_TRAIN_STEP_OPTION``) stays. ``run_all`` passes the result to every
+    step it starts."""
+    changes: dict = {}
     budget = STUDY_BUDGET_STEPS.get(settings.profile)
-    if settings.train_max_steps > 0 or budget is None:
-        return settings
-    return settings.model_copy(update={"train_max_steps": budget})
+    if settings.train_max_steps <= 0 and budget is not None:
+        changes["train_max_steps"] = budget
+    if settings.train_step_option == AUTO:
+        changes["train_step_option"] = STUDY_STEP_OPTION
+    return settings.model_copy(update=changes) if changes else settings
 
 
 def study_plan(settings: TacitSettings, parts=None, resume: bool = True, tasks=None) -> StudyPlan:

@@ -276,6 +276,11 @@ def _cpu() -> TrainConfig:
 # 8,000 it is, on one 8,000-step cosine (``with_budget``). `make run` keeps the profile's 2,000 steps to
 # stay within its time; a profile without an entry trains its own budget.
 STUDY_BUDGET_STEPS: dict[str, int] = {"cpu": 8000}
+# The training-step option of the study (policies.step_options) where ``train_step_option`` is left at
+# ``auto``: the baseline, the step its first cells (Table VI seed 1, Table IV's first) were trained with, so
+# that a table compares policies trained alike; another option starts a study of its own (its own run profile
+# and stored settings).
+STUDY_STEP_OPTION: str = "baseline"
 
 
 def profile_config(profile: str) -> TrainConfig:

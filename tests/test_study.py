@@ -185,6 +185,10 @@ def test_the_study_trains_its_profiles_budget_unless_one_is_set(tmp_path):
     assert (run.settings["budget_steps"], run.settings["schedule_steps"]) == (8000, 8000)
     assert study_settings(paper_settings(tmp_path, train_max_steps=3000)).train_max_steps == 3000
     assert study_settings(paper_settings(tmp_path, profile="paper")).train_max_steps == 0  # no entry: its own
+    # the step option: the study's where auto, one set stays (and names its own run profile)
+    assert s.train_step_option == "baseline" and s.run_profile == "cpu-8000steps"
+    bf16 = study_settings(paper_settings(tmp_path, train_step_option="bf16"))
+    assert bf16.train_step_option == "bf16" and bf16.run_profile == "cpu-8000steps-bf16"
 
 
 def test_estimate_counts_training_and_every_trial_at_its_horizon(tmp_path):
