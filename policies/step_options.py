@@ -195,19 +195,26 @@ def machine_choice(path, name: str, measure=measure_speedups) -> str:
     import json
     from pathlib import Path
 
-    from tacit_pipeline.common.atomic import atomic_write_bytes
+    from tacit_pipeline.common.atomic import atomic_write_bytes, dir_lock
 
     if check_option(name) != AUTO or not ELIGIBLE:
         return resolve_step_option(name, measure)[0]
     path, key = Path(path), {**machine_key(), "eligible": sorted(ELIGIBLE)}
-    try:
-        record = json.loads(path.read_text())
-        if record.get("key") == key and record.get("chosen") in STEP_OPTIONS:
-            return record["chosen"]
-    except (OSError, ValueError):
-        pass
-    chosen, speedups = resolve_step_option(name, measure)
-    record = {"key": key, "speedups": speedups, "min_speedup": MIN_SPEEDUP, "chosen": chosen}
+
+    def kept() -> str | None:
+        try:
+            record = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return None
+        return record["chosen"] if record.get("key") == key and record.get("chosen") in STEP_OPTIONS else None
+
+    if (chosen := kept()) is not None:
+        return chosen
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, (json.dumps(record, indent=1) + "\n").encode())
+    with dir_lock(path.parent):  # steps starting side by side: the first measures, the others read its choice
+        if (chosen := kept()) is not None:
+            return chosen
+        chosen, speedups = resolve_step_option(name, measure)
+        record = {"key": key, "speedups": speedups, "min_speedup": MIN_SPEEDUP, "chosen": chosen}
+        atomic_write_bytes(path, (json.dumps(record, indent=1) + "\n").encode())
     return chosen
