@@ -192,10 +192,11 @@ def machine_choice(path, name: str, measure=measure_speedups) -> str:
     """``resolve_step_option`` of ``name``, with an ``auto`` choice kept in the JSON file ``path`` for this machine
     (``machine_key``) and these eligible options: measured once, so that every process of a study (its planner,
     each training step) reads the same option and the checkpoints and stored runs agree. Written atomically."""
+    import fcntl
     import json
     from pathlib import Path
 
-    from tacit_pipeline.common.atomic import atomic_write_bytes, dir_lock
+    from tacit_pipeline.common.atomic import atomic_write_bytes
 
     if check_option(name) != AUTO or not ELIGIBLE:
         return resolve_step_option(name, measure)[0]
@@ -211,7 +212,9 @@ def machine_choice(path, name: str, measure=measure_speedups) -> str:
     if (chosen := kept()) is not None:
         return chosen
     path.parent.mkdir(parents=True, exist_ok=True)
-    with dir_lock(path.parent):  # steps starting side by side: the first measures, the others read its choice
+    # steps starting side by side: the first measures, the others wait on its lock file and read its choice
+    with open(path.with_name(path.name + ".lock"), "a") as lock:
+        fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
         if (chosen := kept()) is not None:
             return chosen
         chosen, speedups = resolve_step_option(name, measure)
