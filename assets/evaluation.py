@@ -167,7 +167,8 @@ def report_inputs(settings: TacitSettings, tasks) -> tuple[pd.DataFrame | None, 
     local = read_rollout_logs(settings, tasks)
     entries = ts.read_store(settings.reports_dir, tasks)
     entries += ts.unstored_logs(local, entries)
-    summaries, sources = ts.select_sources(entries, budget=train_config(settings, 0).total_steps)
+    summaries, sources = ts.select_sources(entries, budget=train_config(settings, 0).total_steps,
+                                           step_option=settings.step_option())
     return ts.selected_logs(local, summaries), summaries, sources, len(local)
 
 

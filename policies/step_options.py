@@ -62,8 +62,21 @@ class CurveRule:
     stage: str = "stage_lifted"  # the intermediate stage held to the margin (ball: lifted)
 
 
-# option -> the side-by-side curve that showed it not worse (``curve_not_worse``); only these may be chosen
-ELIGIBLE: dict[str, str] = {}
+# option -> the side-by-side curve that showed it not worse (``curve_not_worse``); only these may be chosen.
+# max_pool+bf16: TACIT on ball, seed 1, 8,000-step cosine, snapshots 2k/4k/8k of 20 trials, against the baseline's
+# curve of the same design (reports/ball/learning_curves/relative_8k.csv): placed 1/5/7 against 1/7/6, lifted
+# 8/18/20 against 5/13/19 (tests/test_step_options.py recomputes the verdict from the committed tables)
+ELIGIBLE: dict[str, str] = {
+    "max_pool+bf16": "reports/ball/learning_curves/tacit_max_pool_bf16_8k.csv against relative_8k.csv (tacit)",
+}
+
+
+def option_of(knobs: dict) -> str:
+    """The option a training run used, from its identity's knobs (``checkpoint.identity_knobs``: ``autocast_bf16``
+    and ``policy.pointnet_pool``); ``custom`` where no option sets them so."""
+    found = StepOption(pointnet_pool=str((knobs.get("policy") or {}).get("pointnet_pool", "amax")),
+                       autocast_bf16=bool(knobs.get("autocast_bf16", False)))
+    return next((name for name, o in STEP_OPTIONS.items() if o == found), "custom")
 
 
 def check_option(name: str) -> str:

@@ -5,6 +5,7 @@ curves' directory."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -21,6 +22,19 @@ def rows(*counts, trials=20):
 
 
 BASE = rows((1, 5), (7, 13), (6, 19))  # TACIT's baseline curve on ball (relative_8k.csv)
+
+
+def test_the_eligible_options_pass_the_rule_on_their_committed_curves():
+    """ELIGIBLE is the rule's verdict on the committed side-by-side curve, not a claim typed beside it."""
+    import pandas as pd
+
+    curves = Path(__file__).resolve().parents[1] / "reports" / "ball" / "learning_curves"
+    base = pd.read_csv(curves / "relative_8k.csv").query("policy == 'tacit'")
+    option = pd.read_csv(curves / "tacit_max_pool_bf16_8k.csv")
+    assert set(option["step_option"]) == {"max_pool+bf16"} and set(option["policy"]) == {"tacit"}
+    ok, why = so.curve_not_worse(option.to_dict("records"), base.to_dict("records"))
+    assert ok, why
+    assert set(so.ELIGIBLE) == {"max_pool+bf16"}
 
 
 def test_curve_rule_accepts_an_option_within_the_margin():
@@ -80,6 +94,17 @@ def test_the_machine_choice_is_measured_once_and_kept(monkeypatch, tmp_path):
     assert record["chosen"] == "bf16" and record["key"]["eligible"] == ["bf16"] and record["speedups"]["bf16"] == 1.5
     monkeypatch.setattr(so, "ELIGIBLE", {"bf16": "a curve", "max_pool": "another"})  # another rule: measured again
     assert so.machine_choice(path, "auto", lambda o: {"bf16": 1.05, "max_pool": 1.02}) == "baseline"
+
+
+def test_a_runs_settings_record_names_its_option_only_where_it_is_not_the_baseline():
+    from policies.checkpoint import identity_knobs
+    from policies.checkpoint_info import settings_record
+
+    base = train_config(TacitSettings(train_step_option="baseline"), 0)
+    fast = so.apply_step_option(base, "max_pool+bf16")
+    assert "step_option" not in settings_record(identity_knobs(base), 2000, None)  # as before options existed
+    assert settings_record(identity_knobs(fast), 2000, None)["step_option"] == "max_pool+bf16"
+    assert so.option_of(identity_knobs(so.apply_step_option(base, "bf16"))) == "bf16"
 
 
 def test_settings_carry_the_option_into_config_profile_and_curves(tmp_path):

@@ -120,6 +120,16 @@ def test_other_settings_land_in_their_own_file_and_are_never_pooled(tmp_path):
                for n in sources_notes(src))
     summaries, src = ts.select_sources(ts.read_store(tmp_path, ["ball"]), budget=8000)  # none of that budget
     assert summaries.empty and not src["used"].any() and len(src) == 3
+    # a run of another training step (its settings name the option; a baseline run's record does not)
+    d = ts.write_summary(tmp_path, quick, task="ball", policy="tacit", seed=1, split="primary", design=DESIGN,
+                         settings=dict(SETTINGS, budget_steps=4000, step_option="max_pool+bf16"),
+                         provenance=dict(PROV, date="2027-01-01T00:00:00+00:00"))
+    summaries, src = ts.select_sources(ts.read_store(tmp_path, ["ball"]), budget=4000, step_option="baseline")
+    assert src.loc[src["used"], "source"].item() == f"ball/trials/{c.name}"  # not the newer run of the option
+    assert src.loc[src["source"] == f"ball/trials/{d.name}", "shadowed_by"].item() == ts.OTHER_STEP_OPTION
+    assert any("1 stored summary of another training step is not shown" in n for n in sources_notes(src))
+    _, src = ts.select_sources(ts.read_store(tmp_path, ["ball"]), budget=4000, step_option="max_pool+bf16")
+    assert src.loc[src["used"], "source"].item() == f"ball/trials/{d.name}"
 
 
 def test_a_rerun_replaces_its_file_atomically(tmp_path, monkeypatch):

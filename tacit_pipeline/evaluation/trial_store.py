@@ -314,6 +314,16 @@ def budget_of(e: StoredSummary) -> int | None:
     return int(b) if isinstance(b, (int, float)) and not isinstance(b, bool) else None
 
 
+OTHER_STEP_OPTION = "another training step"  # ``shadowed_by`` of a summary left out for its step option
+BASELINE_STEP = "baseline"
+
+
+def step_option_of(e: StoredSummary) -> str:
+    """The training-step option of a summary's run: its settings' ``step_option``, recorded only where it is
+    not the baseline (``policies.checkpoint_info.settings_record``)."""
+    return str((e.record.get("settings") or {}).get("step_option", BASELINE_STEP))
+
+
 def _neg_date(date: str) -> float:
     try:
         return -pd.Timestamp(date).timestamp() if date else math.inf
@@ -321,10 +331,12 @@ def _neg_date(date: str) -> float:
         return math.inf
 
 
-def select_sources(entries: list[StoredSummary], budget: int | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+def select_sources(entries: list[StoredSummary], budget: int | None = None,
+                   step_option: str | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The no-pooling rule: one summary per cell (task, split, policy, seed) and, with ``budget``, only runs
     trained for ``budget`` steps (a report compares policies of one budget: `make run`'s report its 2,000-step
-    runs, the study's its 8,000-step ones; the others are listed with ``shadowed_by`` ``OTHER_BUDGET``).
+    runs, the study's its 8,000-step ones; the others are listed with ``shadowed_by`` ``OTHER_BUDGET``); with
+    ``step_option``, only runs of that training step (``step_option_of``; others: ``OTHER_STEP_OPTION``).
     Among a cell's summaries: ``_rank``. Returns the per-trial
     rows of the chosen summaries (with ``source`` and ``run_id`` columns; a bool column that some
     chosen summary lacks becomes pandas' nullable boolean, missing there) and one row per entry
@@ -334,6 +346,8 @@ def select_sources(entries: list[StoredSummary], budget: int | None = None) -> t
     for e in entries:
         if budget is not None and budget_of(e) not in (None, budget):  # never in a table of another budget
             rows.append(_source_row(e, tuple(e.cell), used=False, shadowed_by=OTHER_BUDGET, candidates=1))
+        elif step_option is not None and e.record.get("settings") and step_option_of(e) != step_option:
+            rows.append(_source_row(e, tuple(e.cell), used=False, shadowed_by=OTHER_STEP_OPTION, candidates=1))
         else:
             by_cell.setdefault(tuple(e.cell), []).append(e)
     for cell in sorted(by_cell, key=lambda c: tuple(map(str, c))):

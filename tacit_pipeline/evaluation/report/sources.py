@@ -15,7 +15,7 @@ from tacit_pipeline.evaluation.report.config import (
     _task_name,
 )
 from tacit_pipeline.evaluation.report.views import _measures
-from tacit_pipeline.evaluation.trial_store import OTHER_BUDGET
+from tacit_pipeline.evaluation.trial_store import OTHER_BUDGET, OTHER_STEP_OPTION
 
 SHADOW_MARK = "†"  # a cell for which summaries of other settings exist that it does not pool
 
@@ -50,8 +50,8 @@ def table_sources(sources: pd.DataFrame | None) -> pd.DataFrame:
         cpu = MISSING if not isinstance(r["cpu"], str) else f"{r['cpu']} ({r['isa']})"
         budget = MISSING if r["budget_steps"] is None or pd.isna(r["budget_steps"]) else \
             f"{r['budget_steps']} of {r['schedule_steps']}"
-        used = "yes" if r["used"] else ("no (another training budget)" if r["shadowed_by"] == OTHER_BUDGET
-                                         else f"no (the cell shows {r['shadowed_by']})")
+        left_out = {OTHER_BUDGET: "no (another training budget)", OTHER_STEP_OPTION: f"no ({OTHER_STEP_OPTION})"}
+        used = "yes" if r["used"] else left_out.get(r["shadowed_by"], f"no (the cell shows {r['shadowed_by']})")
         rows.append([str(int(r["trials"])), r["source"], commit, date, cpu,
                      r["torch"] if isinstance(r["torch"], str) else MISSING,
                      r["profile"] if isinstance(r["profile"], str) else MISSING, budget, _design_text(r["design"]),
@@ -81,6 +81,11 @@ def sources_notes(sources: pd.DataFrame | None) -> list[str]:
                    f"{'is' if len(other) == 1 else 'are'} not shown: the tables compare runs of one budget"
                    + (f" ({', '.join(map(str, shown))} steps)" if shown else "")
                    + "; a report rendered with that budget's settings shows them.")
+    other = sources[sources["shadowed_by"] == OTHER_STEP_OPTION]
+    if len(other):
+        out.append(f"{len(other)} stored summar{'y' if len(other) == 1 else 'ies'} of another training step "
+                   f"{'is' if len(other) == 1 else 'are'} not shown: the tables compare runs trained with one step "
+                   "option (docs/performance.md); a report rendered with that option's settings shows them.")
     return out
 
 
