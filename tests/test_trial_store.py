@@ -17,7 +17,7 @@ from tacit_pipeline.evaluation.metrics import EvalConfig, summarise_trials
 from tacit_pipeline.evaluation.report.config import ReportConfig
 from tacit_pipeline.evaluation.report.paper_tables import table_reach_success
 from tacit_pipeline.evaluation.report.render import render_report
-from tacit_pipeline.evaluation.report.sources import sources_notes
+from tacit_pipeline.evaluation.report.sources import sources_notes, table_sources
 from tests.test_report import block, trial_rows
 
 CFG = ReportConfig(eval=EvalConfig(n_resamples=200))
@@ -130,6 +130,10 @@ def test_other_settings_land_in_their_own_file_and_are_never_pooled(tmp_path):
     assert any("1 stored summary of another training step is not shown" in n for n in sources_notes(src))
     _, src = ts.select_sources(ts.read_store(tmp_path, ["ball"]), budget=4000, step_option="max_pool+bf16")
     assert src.loc[src["used"], "source"].item() == f"ball/trials/{d.name}"
+    tab = table_sources(src)  # the Sources table names each run's training step
+    assert tab.loc[tab["File"] == f"ball/trials/{d.name}", "Training step"].item() == "max_pool+bf16"
+    assert set(tab.loc[tab["File"] == f"ball/trials/{c.name}", ["Training step", "Used"]].iloc[0]) == \
+        {"baseline", "no (another training step)"}
 
 
 def test_a_rerun_replaces_its_file_atomically(tmp_path, monkeypatch):

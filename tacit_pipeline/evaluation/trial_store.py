@@ -379,7 +379,7 @@ def select_sources(entries: list[StoredSummary], budget: int | None = None,
 
 
 SOURCE_FIELDS = ("task", "split", "policy", "seed", "trials", "source", "run_id", "commit", "dirty", "date",
-                 "cpu", "isa", "torch", "profile", "budget_steps", "schedule_steps", "design", "digest",
+                 "cpu", "isa", "torch", "profile", "step_option", "budget_steps", "schedule_steps", "design", "digest",
                  "used", "shadowed_by", "candidates", "lacks")
 
 
@@ -391,7 +391,8 @@ def _source_row(e: StoredSummary, cell: tuple, used: bool, shadowed_by: str, can
                 run_id=e.record["run_id"], commit=code.get("commit"), dirty=code.get("dirty"),
                 date=prov.get("date"), cpu=cpu.get("model"),
                 isa=None if not cpu else " ".join(cpu.get("isa") or []) or "none of the recorded flags",
-                torch=prov.get("torch"), profile=st.get("profile"), budget_steps=st.get("budget_steps"),
+                torch=prov.get("torch"), profile=st.get("profile"),
+                step_option=step_option_of(e) if st else None, budget_steps=st.get("budget_steps"),
                 schedule_steps=st.get("schedule_steps"), design=e.record.get("design"),
                 digest=e.record.get("digest"), used=used, shadowed_by=shadowed_by, candidates=candidates, lacks="")
 

@@ -37,9 +37,10 @@ def _cell_text(r) -> str:
 
 def table_sources(sources: pd.DataFrame | None) -> pd.DataFrame:
     """Where each cell's trials came from (evaluation.trial_store): one row per stored summary (and
-    per local log without one) with its file, commit, date, CPU, torch, profile, training budget,
+    per local log without one) with its file, commit, date, CPU, torch, profile, training step, training budget,
     trial design and settings digest; "used" says which one a cell shows (the no-pooling rule)."""
-    cols = ["Trials", "File", "Commit", "Date", "CPU", "torch", "Profile", "Budget (steps)", "Design", "Used"]
+    cols = ["Trials", "File", "Commit", "Date", "CPU", "torch", "Profile", "Training step", "Budget (steps)", "Design",
+            "Used"]
     if sources is None or sources.empty:
         return pd.DataFrame(columns=cols, index=pd.Index([], name="Cell"))
     rows, index = [], []
@@ -54,8 +55,9 @@ def table_sources(sources: pd.DataFrame | None) -> pd.DataFrame:
         used = "yes" if r["used"] else left_out.get(r["shadowed_by"], f"no (the cell shows {r['shadowed_by']})")
         rows.append([str(int(r["trials"])), r["source"], commit, date, cpu,
                      r["torch"] if isinstance(r["torch"], str) else MISSING,
-                     r["profile"] if isinstance(r["profile"], str) else MISSING, budget, _design_text(r["design"]),
-                     used])
+                     r["profile"] if isinstance(r["profile"], str) else MISSING,
+                     r["step_option"] if isinstance(r.get("step_option"), str) else MISSING, budget,
+                     _design_text(r["design"]), used])
         index.append(_cell_text(r) + (f" {SHADOW_MARK}" if r["candidates"] > 1 else ""))
     return pd.DataFrame(rows, index=pd.Index(index, name="Cell"), columns=cols)
 
