@@ -25,7 +25,7 @@ class ProvenanceConfig:
 
     git_timeout_s: float = 10.0
     # the instruction-set extensions that change which training and inference paths are fast (bf16, AMX)
-    isa_flags: tuple[str, ...] = ("avx2", "avx512f", "amx_bf16", "amx_tile")
+    isa_flags: tuple[str, ...] = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")
     cpuinfo_path: str = "/proc/cpuinfo"
 
 
