@@ -27,8 +27,7 @@ CURVE_SEED = 1  # the primary training seed (paper §IV-C)
 def curve_profile(settings: TacitSettings) -> str:
     """The directory name of the curves: the profile, tagged with the training-step option where it is not the
     baseline (a side-by-side curve of an option keeps its own runs beside the baseline's)."""
-    option = settings.step_option()
-    return settings.profile if option == "baseline" else f"{settings.profile}-{option}"
+    return settings.profile + settings.step_option_suffix()
 
 
 def curve_dir(settings: TacitSettings, task: str, policy: str) -> Path:

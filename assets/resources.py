@@ -138,10 +138,13 @@ class TacitSettings(dg.ConfigurableResource):
             tag += f"-{self.train_max_steps}steps"
         if self.train_lr_schedule_steps > 0:
             tag += f"-lr{self.train_lr_schedule_steps}"
+        return tag + self.step_option_suffix()
+
+    def step_option_suffix(self) -> str:
+        """``-<option>`` for a training step other than the baseline, else empty: the tag of run profiles and
+        of the curves' directory."""
         option = self.step_option()
-        if option != "baseline":
-            tag += f"-{option}"
-        return tag
+        return "" if option == "baseline" else f"-{option}"
 
     def step_option(self) -> str:
         """The training-step option of this run: ``train_step_option`` resolved on this machine

@@ -104,12 +104,17 @@ class StudyStep:
         return self.selection, self.partition
 
 
+def _names(values) -> list[str]:
+    """The names in ``values``: a name, a comma-separated list or a list of either (blanks dropped)."""
+    if isinstance(values, str):
+        values = [values]
+    return [n.strip() for v in (values or []) for n in str(v).split(",") if n.strip()]
+
+
 def parse_parts(values) -> tuple[str, ...]:
     """The parts named by ``values`` (a name, a comma-separated list or a list of either; aliases
     expanded), in ``PARTS`` order; None or empty: every part. An unknown name is a one-line error."""
-    if isinstance(values, str):
-        values = [values]
-    names = [n.strip() for v in (values or []) for n in str(v).split(",") if n.strip()]
+    names = _names(values)
     if not names:
         return PARTS
     out: set[str] = set()
@@ -131,9 +136,7 @@ def study_tasks() -> tuple[str, ...]:
 def parse_tasks(values) -> tuple[str, ...] | None:
     """The tasks named by ``values`` (a name, a comma-separated list or a list of either), in
     ``study_tasks`` order; None or empty: None (every task). A task without a study cell is a one-line error."""
-    if isinstance(values, str):
-        values = [values]
-    names = {n.strip() for v in (values or []) for n in str(v).split(",") if n.strip()}
+    names = set(_names(values))
     if not names:
         return None
     known = study_tasks()
