@@ -25,9 +25,10 @@ CURVE_SEED = 1  # the primary training seed (paper §IV-C)
 
 
 def curve_profile(settings: TacitSettings) -> str:
-    """The directory name of the curves: the profile, tagged with the training-step option where it is not the
-    baseline (a side-by-side curve of an option keeps its own runs beside the baseline's)."""
-    return settings.profile + settings.step_option_suffix()
+    """The directory name of the curves: the profile, tagged with the action frame where it is not the profile's
+    and with the training-step option where it is not the baseline (a side-by-side curve of another recipe keeps
+    its own runs beside the default's)."""
+    return settings.profile + settings.action_frame_suffix() + settings.step_option_suffix()
 
 
 def curve_dir(settings: TacitSettings, task: str, policy: str) -> Path:
@@ -82,7 +83,8 @@ def curves_asset(task: str) -> dg.AssetsDefinition:
         csv = out / "learning_curve.csv"
         from tacit_pipeline.common.atomic import atomic_write_bytes
 
-        curves = curves.assign(step_option=settings.step_option())  # the training step it measured
+        # the training step it measured, and the action frame by name (not only in the run's digest)
+        curves = curves.assign(step_option=settings.step_option(), action_frame=cfg.policy.action_frame)
         atomic_write_bytes(csv, curves.to_csv(index=False).encode())
         n = len(rc.session_seeds) * len(rc.placements) * rc.trials_per_placement
         return dg.MaterializeResult(metadata={

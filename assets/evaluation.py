@@ -167,8 +167,9 @@ def report_inputs(settings: TacitSettings, tasks) -> tuple[pd.DataFrame | None, 
     local = read_rollout_logs(settings, tasks)
     entries = ts.read_store(settings.reports_dir, tasks)
     entries += ts.unstored_logs(local, entries)
-    summaries, sources = ts.select_sources(entries, budget=train_config(settings, 0).total_steps,
-                                           step_option=settings.step_option())
+    cfg = train_config(settings, 0)
+    summaries, sources = ts.select_sources(entries, budget=cfg.total_steps, step_option=settings.step_option(),
+                                           action_frame=cfg.policy.action_frame)
     return ts.selected_logs(local, summaries), summaries, sources, len(local)
 
 

@@ -131,14 +131,24 @@ class TacitSettings(dg.ConfigurableResource):
         """The profile's directory name under ``policies/`` and ``rollouts/``: the profile, tagged with the
         step budget and schedule horizon where settings fix them (``cpu-8000steps``, ``cpu-6000steps-lr8000``),
         so that runs of one profile at different budgets (`make run`'s and the study's) keep their own
-        checkpoints and trial logs instead of one refusing to resume the other's; and with the training-step
-        option where it is not the baseline (``cpu-8000steps-max_pool+bf16``)."""
+        checkpoints and trial logs instead of one refusing to resume the other's; with the action frame where it
+        is not the profile's (``cpu-8000steps-relative``); and with the training-step option where it is not the
+        baseline (``cpu-8000steps-max_pool+bf16``)."""
         tag = self.profile
         if self.train_max_steps > 0:
             tag += f"-{self.train_max_steps}steps"
         if self.train_lr_schedule_steps > 0:
             tag += f"-lr{self.train_lr_schedule_steps}"
-        return tag + self.step_option_suffix()
+        return tag + self.action_frame_suffix() + self.step_option_suffix()
+
+    def action_frame_suffix(self) -> str:
+        """``-<frame>`` where ``action_frame`` sets a frame other than the profile's own (``-relative`` on the
+        ``cpu`` profile, whose frame is the paper's absolute joint targets), else empty: the tag of run profiles
+        and of the curves' directory, so that the two recipes keep their own checkpoints, logs and curves."""
+        from policies.config import profile_config
+
+        own = profile_config(self.profile).policy.action_frame
+        return f"-{self.action_frame}" if self.action_frame and self.action_frame != own else ""
 
     def step_option_suffix(self) -> str:
         """``-<option>`` for a training step other than the baseline, else empty: the tag of run profiles and

@@ -16,7 +16,9 @@ def settings_record(knobs: dict, step: int, observation: dict | None) -> dict:
     ``observation`` record (``labels.observation.observation_record``, as the training set stores
     it): ``profile``, ``budget_steps``, ``schedule_steps`` (its LR schedule's horizon,
     ``TrainConfig.schedule_steps``), ``lr_schedule`` and digests of the knobs and of the
-    observation config; ``step_option`` (``policies.step_options``) only where the run's training step
+    observation config; ``action_frame`` (``PolicyConfig.action_frame``, by name: a reader tells the paper's
+    absolute joint targets from state-relative actions without a digest); ``step_option``
+    (``policies.step_options``) only where the run's training step
     is not the baseline, so that a baseline run's record, and the store's name for it, are those it had
     before options existed. A field the knobs do not carry (a checkpoint written before they were
     stored) is ``"unknown"``."""
@@ -31,7 +33,8 @@ def settings_record(knobs: dict, step: int, observation: dict | None) -> dict:
     record = {"profile": str(knobs.get("profile", UNKNOWN)), "budget_steps": int(step),
               "schedule_steps": horizon, "lr_schedule": str(knobs.get("lr_schedule", UNKNOWN)),
               "train_config": record_digest(knobs) if knobs else UNKNOWN,
-              "observation": record_digest(observation.get("config")) if isinstance(observation, dict) else UNKNOWN}
+              "observation": record_digest(observation.get("config")) if isinstance(observation, dict) else UNKNOWN,
+              "action_frame": str((knobs.get("policy") or {}).get("action_frame", UNKNOWN))}
     option = option_of(knobs)
     if knobs and option != BASELINE:
         record["step_option"] = option

@@ -248,13 +248,14 @@ def _paper() -> TrainConfig:
 
 
 def _cpu() -> TrainConfig:
-    # The budget, the schedule's horizon and the action frame were chosen from the ball learning curves
-    # (docs/results.md "Learning curves"): with the cosine spanning 4,000 steps, the 2,000-step snapshot
-    # with state-relative actions had the most successes summed over A1, A2 and TACIT. Training
-    # ``epochs x batches_per_epoch`` = 2,000 steps on this 4,000-step schedule is that snapshot's run.
+    # The action frame is the paper's (DP3's absolute joint targets, ``PolicyConfig.action_frame``'s default):
+    # state-relative actions removed the failure the method exists to fix (A1 and A2 not reaching the object)
+    # and stay a setting (``TACIT_ACTION_FRAME=relative``), reported as that recipe's (docs/results.md). The
+    # budget and the schedule's horizon were chosen from the ball learning curves (docs/results.md "Learning
+    # curves"): ``epochs x batches_per_epoch`` = 2,000 steps on a 4,000-step schedule, `make run`'s budget.
     return TrainConfig(
         profile="cpu",
-        policy=PolicyConfig(down_dims=(64, 128, 256), diffusion_step_embed_dim=64, action_frame="relative"),
+        policy=PolicyConfig(down_dims=(64, 128, 256), diffusion_step_embed_dim=64),
         epochs=8,
         batches_per_epoch=250,  # 2,000 steps x batch 16
         lr_schedule_steps=4000,  # the learning-curve run's horizon (its largest budget)

@@ -118,3 +118,22 @@ def test_settings_carry_the_option_into_config_profile_and_curves(tmp_path):
     assert base.run_profile == "cpu-8000steps" and curve_profile(base) == "cpu"
     with pytest.raises(ValueError, match=r"^train step option 'fast': expected auto or one of baseline, max_pool"):
         TacitSettings(root=str(tmp_path), train_step_option="fast").step_option()
+
+
+def test_the_action_frame_is_named_in_the_record_and_tags_profile_and_curves(tmp_path):
+    """The cpu profile trains the paper's absolute joint targets; relative actions are a setting, named in every
+    run's settings record and tagged in its run profile and curves' directory."""
+    from policies.checkpoint import identity_knobs
+    from policies.checkpoint_info import settings_record
+
+    paper_frame = TacitSettings(root=str(tmp_path), train_step_option="baseline", train_max_steps=8000)
+    relative = TacitSettings(root=str(tmp_path), train_step_option="baseline", train_max_steps=8000,
+                             action_frame="relative")
+    explicit = TacitSettings(root=str(tmp_path), train_step_option="baseline", action_frame="absolute")
+    assert train_config(paper_frame, 0).policy.action_frame == "absolute"
+    assert train_config(relative, 0).policy.action_frame == "relative"
+    assert settings_record(identity_knobs(train_config(paper_frame, 0)), 8000, None)["action_frame"] == "absolute"
+    assert settings_record(identity_knobs(train_config(relative, 0)), 8000, None)["action_frame"] == "relative"
+    assert (paper_frame.run_profile, curve_profile(paper_frame)) == ("cpu-8000steps", "cpu")
+    assert (relative.run_profile, curve_profile(relative)) == ("cpu-8000steps-relative", "cpu-relative")
+    assert (explicit.run_profile, curve_profile(explicit)) == ("cpu", "cpu")  # the profile's own frame: no tag

@@ -207,6 +207,7 @@ def test_curve_refuses_budgets_past_the_schedule(tmp_path):
 
 def test_cpu_profile_trains_the_chosen_snapshot_of_the_curve_run():
     cpu = profile_config("cpu")
-    # the chosen curve cell (docs/results.md): 2,000 steps of the 4,000-step schedule, state-relative actions
-    assert (cpu.total_steps, cpu.schedule_steps, cpu.policy.action_frame) == (2000, 4000, "relative")
-    assert profile_config("paper").policy.action_frame == "absolute"  # the paper profile stays DP3's
+    # `make run`'s budget (docs/results.md): 2,000 steps of the 4,000-step schedule, in the paper's action frame
+    # (DP3's absolute joint targets) like the paper profile; state-relative actions are a setting
+    assert (cpu.total_steps, cpu.schedule_steps, cpu.policy.action_frame) == (2000, 4000, "absolute")
+    assert profile_config("paper").policy.action_frame == "absolute"

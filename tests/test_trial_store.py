@@ -136,6 +136,37 @@ def test_other_settings_land_in_their_own_file_and_are_never_pooled(tmp_path):
         {"baseline", "no (another training step)"}
 
 
+def test_a_report_of_one_action_frame_never_pools_the_other(tmp_path):
+    """The paper's absolute joint targets and state-relative actions are two recipes: a report rendered for one
+    frame shows its runs only and lists the other's, by name, in Sources."""
+    quick = _one_summary(n=10, n_success=10)
+    a = ts.write_summary(tmp_path, _one_summary(n=30), task="ball", policy="tacit", seed=1, split="primary",
+                         design=DESIGN, settings=dict(SETTINGS, action_frame="relative"), provenance=PROV)
+    b = ts.write_summary(tmp_path, quick, task="ball", policy="tacit", seed=1, split="primary", design=DESIGN,
+                         settings=dict(SETTINGS, action_frame="absolute"), provenance=PROV)
+    assert a.name != b.name  # the frame is in the digest as well as named
+    entries = ts.read_store(tmp_path, ["ball"])
+    assert {ts.action_frame_of(e) for e in entries} == {"absolute", "relative"}
+    summaries, src = ts.select_sources(entries, action_frame="absolute")
+    assert src.loc[src["used"], "source"].item() == f"ball/trials/{b.name}" and len(summaries) == 10
+    assert src.loc[src["source"] == f"ball/trials/{a.name}", "shadowed_by"].item() == ts.OTHER_ACTION_FRAME
+    assert any("1 stored summary of another action frame (relative) is not shown" in n for n in sources_notes(src))
+    tab = table_sources(src)
+    assert tab.loc[tab["File"] == f"ball/trials/{a.name}", ["Actions", "Used"]].iloc[0].tolist() == \
+        ["relative", "no (another action frame)"]
+    # without the filter the no-pooling rule still shows one of them, never both
+    summaries, _ = ts.select_sources(entries)
+    assert len(summaries) == 30
+
+
+def test_every_committed_summary_names_its_action_frame():
+    """The committed store: every record names its frame by name, and its digest covers it."""
+    from pathlib import Path
+
+    entries = ts.read_store(Path(__file__).resolve().parents[1] / "reports", ["ball", "peg", "peg_grid"])
+    assert entries and all(ts.action_frame_of(e) in ("absolute", "relative") for e in entries)
+
+
 def test_a_rerun_replaces_its_file_atomically(tmp_path, monkeypatch):
     kw = dict(task="ball", policy="tacit", seed=1, split="primary", design=DESIGN, settings=SETTINGS)
     first = ts.write_summary(tmp_path, _one_summary(10, 4), provenance=PROV, run_id="first", **kw)

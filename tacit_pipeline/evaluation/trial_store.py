@@ -324,6 +324,16 @@ def step_option_of(e: StoredSummary) -> str:
     return str((e.record.get("settings") or {}).get("step_option", BASELINE_STEP))
 
 
+OTHER_ACTION_FRAME = "another action frame"  # ``shadowed_by`` of a summary left out for its action frame
+
+
+def action_frame_of(e: StoredSummary) -> str | None:
+    """The action frame of a summary's policy, by name (its settings' ``action_frame``: ``"absolute"``, the
+    paper's joint targets, or ``"relative"``); None where unrecorded (a local log without a record)."""
+    st = e.record.get("settings") or {}
+    return str(st["action_frame"]) if "action_frame" in st else None
+
+
 def _neg_date(date: str) -> float:
     try:
         return -pd.Timestamp(date).timestamp() if date else math.inf
@@ -332,11 +342,14 @@ def _neg_date(date: str) -> float:
 
 
 def select_sources(entries: list[StoredSummary], budget: int | None = None,
-                   step_option: str | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+                   step_option: str | None = None,
+                   action_frame: str | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The no-pooling rule: one summary per cell (task, split, policy, seed) and, with ``budget``, only runs
     trained for ``budget`` steps (a report compares policies of one budget: `make run`'s report its 2,000-step
     runs, the study's its 8,000-step ones; the others are listed with ``shadowed_by`` ``OTHER_BUDGET``); with
-    ``step_option``, only runs of that training step (``step_option_of``; others: ``OTHER_STEP_OPTION``).
+    ``step_option``, only runs of that training step (``step_option_of``; others: ``OTHER_STEP_OPTION``); with
+    ``action_frame``, only runs of that action frame (``action_frame_of``; others, and records that do not name
+    one: ``OTHER_ACTION_FRAME``): a table never pools the paper's absolute-action policies with relative ones.
     Among a cell's summaries: ``_rank``. Returns the per-trial
     rows of the chosen summaries (with ``source`` and ``run_id`` columns; a bool column that some
     chosen summary lacks becomes pandas' nullable boolean, missing there) and one row per entry
@@ -348,6 +361,8 @@ def select_sources(entries: list[StoredSummary], budget: int | None = None,
             rows.append(_source_row(e, tuple(e.cell), used=False, shadowed_by=OTHER_BUDGET, candidates=1))
         elif step_option is not None and e.record.get("settings") and step_option_of(e) != step_option:
             rows.append(_source_row(e, tuple(e.cell), used=False, shadowed_by=OTHER_STEP_OPTION, candidates=1))
+        elif action_frame is not None and e.record.get("settings") and action_frame_of(e) != action_frame:
+            rows.append(_source_row(e, tuple(e.cell), used=False, shadowed_by=OTHER_ACTION_FRAME, candidates=1))
         else:
             by_cell.setdefault(tuple(e.cell), []).append(e)
     for cell in sorted(by_cell, key=lambda c: tuple(map(str, c))):
@@ -379,7 +394,8 @@ def select_sources(entries: list[StoredSummary], budget: int | None = None,
 
 
 SOURCE_FIELDS = ("task", "split", "policy", "seed", "trials", "source", "run_id", "commit", "dirty", "date",
-                 "cpu", "isa", "torch", "profile", "step_option", "budget_steps", "schedule_steps", "design", "digest",
+                 "cpu", "isa", "torch", "profile", "action_frame", "step_option", "budget_steps", "schedule_steps",
+                 "design", "digest",
                  "used", "shadowed_by", "candidates", "lacks")
 
 
@@ -391,7 +407,7 @@ def _source_row(e: StoredSummary, cell: tuple, used: bool, shadowed_by: str, can
                 run_id=e.record["run_id"], commit=code.get("commit"), dirty=code.get("dirty"),
                 date=prov.get("date"), cpu=cpu.get("model"),
                 isa=None if not cpu else " ".join(cpu.get("isa") or []) or "none of the recorded flags",
-                torch=prov.get("torch"), profile=st.get("profile"),
+                torch=prov.get("torch"), profile=st.get("profile"), action_frame=st.get("action_frame"),
                 step_option=step_option_of(e) if st else None, budget_steps=st.get("budget_steps"),
                 schedule_steps=st.get("schedule_steps"), design=e.record.get("design"),
                 digest=e.record.get("digest"), used=used, shadowed_by=shadowed_by, candidates=candidates, lacks="")

@@ -15,7 +15,7 @@ from tacit_pipeline.evaluation.report.config import (
     _task_name,
 )
 from tacit_pipeline.evaluation.report.views import _measures
-from tacit_pipeline.evaluation.trial_store import OTHER_BUDGET, OTHER_STEP_OPTION
+from tacit_pipeline.evaluation.trial_store import OTHER_ACTION_FRAME, OTHER_BUDGET, OTHER_STEP_OPTION
 
 SHADOW_MARK = "†"  # a cell for which summaries of other settings exist that it does not pool
 
@@ -39,8 +39,8 @@ def table_sources(sources: pd.DataFrame | None) -> pd.DataFrame:
     """Where each cell's trials came from (evaluation.trial_store): one row per stored summary (and
     per local log without one) with its file, commit, date, CPU, torch, profile, training step, training budget,
     trial design and settings digest; "used" says which one a cell shows (the no-pooling rule)."""
-    cols = ["Trials", "File", "Commit", "Date", "CPU", "torch", "Profile", "Training step", "Budget (steps)", "Design",
-            "Used"]
+    cols = ["Trials", "File", "Commit", "Date", "CPU", "torch", "Profile", "Actions", "Training step",
+            "Budget (steps)", "Design", "Used"]
     if sources is None or sources.empty:
         return pd.DataFrame(columns=cols, index=pd.Index([], name="Cell"))
     rows, index = [], []
@@ -51,11 +51,13 @@ def table_sources(sources: pd.DataFrame | None) -> pd.DataFrame:
         cpu = MISSING if not isinstance(r["cpu"], str) else f"{r['cpu']} ({r['isa']})"
         budget = MISSING if r["budget_steps"] is None or pd.isna(r["budget_steps"]) else \
             f"{r['budget_steps']} of {r['schedule_steps']}"
-        left_out = {OTHER_BUDGET: "no (another training budget)", OTHER_STEP_OPTION: f"no ({OTHER_STEP_OPTION})"}
+        left_out = {OTHER_BUDGET: "no (another training budget)", OTHER_STEP_OPTION: f"no ({OTHER_STEP_OPTION})",
+                    OTHER_ACTION_FRAME: f"no ({OTHER_ACTION_FRAME})"}
         used = "yes" if r["used"] else left_out.get(r["shadowed_by"], f"no (the cell shows {r['shadowed_by']})")
         rows.append([str(int(r["trials"])), r["source"], commit, date, cpu,
                      r["torch"] if isinstance(r["torch"], str) else MISSING,
                      r["profile"] if isinstance(r["profile"], str) else MISSING,
+                     r["action_frame"] if isinstance(r.get("action_frame"), str) else MISSING,
                      r["step_option"] if isinstance(r.get("step_option"), str) else MISSING, budget,
                      _design_text(r["design"]), used])
         index.append(_cell_text(r) + (f" {SHADOW_MARK}" if r["candidates"] > 1 else ""))
@@ -88,6 +90,13 @@ def sources_notes(sources: pd.DataFrame | None) -> list[str]:
         out.append(f"{len(other)} stored summar{'y' if len(other) == 1 else 'ies'} of another training step "
                    f"{'is' if len(other) == 1 else 'are'} not shown: the tables compare runs trained with one step "
                    "option (docs/performance.md); a report rendered with that option's settings shows them.")
+    other = sources[sources["shadowed_by"] == OTHER_ACTION_FRAME]
+    if len(other):
+        frames = sorted({str(f) for f in other["action_frame"] if isinstance(f, str)}) or ["unrecorded"]
+        out.append(f"{len(other)} stored summar{'y' if len(other) == 1 else 'ies'} of another action frame "
+                   f"({', '.join(frames)}) {'is' if len(other) == 1 else 'are'} not shown: the tables compare "
+                   "policies of one action parameterisation; a report rendered with that frame's settings "
+                   "(TACIT_ACTION_FRAME) shows them, and docs/results.md sets the two recipes side by side.")
     return out
 
 
