@@ -58,8 +58,49 @@ def test_failure_phase_and_closest_approach():
     assert ev.failure_phase(False, False) == "pre-arrival"
     assert ev.failure_phase(True, False) == "post-arrival"
     palm = np.array([[1.0, 0, 0], [0.3, 0.2, 0.1], [0.5, 0, 0]])
-    obj = np.array([[0.0, 0, 0], [0.3, 0.2, 0.0], [0.0, 0, 0]])
-    np.testing.assert_allclose(ev.closest_approach(palm, obj), [0.3, 0.2, 0.1])
+    np.testing.assert_allclose(ev.closest_approach(palm, [0.3, 0.2, 0.0]), [0.3, 0.2, 0.1])
+    with pytest.raises(ValueError, match="located"):
+        ev.closest_approach(palm, np.zeros((3, 3)))  # a point, not a trajectory
+
+
+def _carried_trial(trial, start, seed=1):
+    """A trial whose palm comes to 90 mm above the ball at its start (t = 2 s), then carries it 300 mm away,
+    riding 80 mm above it: nearer the moving ball than it ever was at the approach."""
+    rows = []
+    for k in range(60):
+        t = 0.1 * k
+        if t < 2.0:  # approach from 400 mm above
+            obj, palm = start, start + [0, 0, 0.09 + 0.31 * (2.0 - t) / 2.0]
+        elif t < 3.0:  # at the ball
+            obj, palm = start, start + [0, 0, 0.09]
+        else:  # carried: ball and palm move together, 80 mm apart
+            d = min(1.0, (t - 3.0) / 2.0) * np.array([-0.3, 0.0, 0.1])
+            obj, palm = start + d, start + d + [0, 0, 0.08]
+        row = dict(task="ball", split="primary", policy="tacit", seed=seed, trial=trial, placement=0, session=0,
+                   step=k, time=t, tactile_active=False, success=False)
+        for name, v in (("palm", palm), ("obj", obj), ("tip0", palm), ("tip1", palm), ("tip2", palm)):
+            row.update({f"{name}_{a}": v[i] for i, a in enumerate("xyz")})
+        rows.append(row)
+    return rows
+
+
+def test_closest_approach_is_taken_against_the_located_start_not_the_carried_object():
+    """Paper §IV-D: q_j is the palm at closest approach to o_j, the per-placement median of the object's located
+    start position. Against the moving ball (the rule before) the carrying frames win (80 mm < 90 mm), and q would
+    sit 300 mm from where the ball was."""
+    start = np.array([0.5, 0.0, 0.05])
+    log = pd.DataFrame(_carried_trial(0, start) + _carried_trial(1, start + [0.01, 0.0, 0.0]))
+    s = ev.summarise_trials(log)
+    # o_j: the median of the two first-frame positions, x 0.505; q at the approach (t in [2, 3] s), not carrying
+    np.testing.assert_allclose(s["o_x"], [0.505, 0.505])
+    np.testing.assert_allclose(s["q_x"], [0.5, 0.51], atol=1e-9)
+    np.testing.assert_allclose(s["off_x"], [-0.005, 0.005], atol=1e-9)  # q minus o_j
+    assert set(s["approach_rule"]) == {ev.APPROACH_RULE}
+    g = log[log["trial"] == 0]
+    palm, obj = (g[[f"{p}_{a}" for a in "xyz"]].to_numpy() for p in ("palm", "obj"))
+    old = int(np.argmin(np.linalg.norm(palm - obj, axis=1)))  # the old rule: the moving object
+    assert g["time"].iloc[old] >= 3.0 and abs(palm[old, 0] - 0.5) > 0.1
+    assert 2.0 <= g["time"].iloc[ev.closest_approach_index(palm, [0.505, 0.0, 0.05])] <= 3.0  # at the ball
 
 
 def test_held_success_and_object_moved():
@@ -214,8 +255,9 @@ def test_summarise_trials_known_values():
     s = ev.summarise_trials(make_log(follow=True))
     assert len(s) == 10 and s["reach"].all() and (s["phase"] == "post-arrival").all()
     np.testing.assert_allclose(s["q_x"] - s["obj0_x"], 0.02, atol=1e-9)
-    np.testing.assert_allclose(s["off_x"], 0.02, atol=1e-9)
     np.testing.assert_allclose(s["o_x"], PLACE_X[s["placement"]] + 0.0005)  # median of the two reps
+    np.testing.assert_allclose(s["off_x"], s["q_x"] - s["o_x"], atol=1e-12)  # q minus the located o_j
+    np.testing.assert_allclose(s["off_x"], 0.02 + np.where(s["session"] == 0, -0.0005, 0.0005), atol=1e-9)
     np.testing.assert_allclose(s["min_tip_distance"], np.linalg.norm([0.01, -0.01, 0.07]))  # tip2 at rest
     late = ev.summarise_trials(make_log(reach_at=12.5, n=300))
     assert not late["reach"].any() and (late["phase"] == "pre-arrival").all()

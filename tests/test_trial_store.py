@@ -189,6 +189,29 @@ def test_a_rerun_replaces_its_file_atomically(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
+def test_table3_reads_the_papers_closest_approach_only(tmp_path):
+    """A summary stored with the earlier closest approach (no ``approach_rule``) is summarised again from its
+    per-step log where that exists here, and otherwise left out of Table III with a line that says so."""
+    log = _log()
+    log = log[(log["task"] == "ball") & (log["split"] == "primary")]
+    for (policy, seed), g in log.groupby(["policy", "seed"]):
+        old = summarise_trials(g).drop(columns=["approach_rule"])
+        old["q_x"] = 0.0  # what the earlier rule stored does not reach Table III
+        ts.write_summary(tmp_path / "reports", old, task="ball", policy=policy, seed=int(seed), split="primary",
+                         design=DESIGN, settings=SETTINGS, provenance=PROV)
+    summaries, sources = ts.select_sources(ts.read_store(tmp_path / "reports", ["ball"]))
+    render_report(log, None, tmp_path / "fresh", CFG)
+    with_logs = render_report(log[log["policy"] == "tacit"], None, tmp_path / "a", CFG, summaries=summaries,
+                              sources=sources)
+    t3 = pd.read_csv(tmp_path / "a" / "table3_slopes.csv", index_col=0)
+    t3_fresh = pd.read_csv(tmp_path / "fresh" / "table3_slopes.csv", index_col=0)
+    assert t3.loc["ball x", "TACIT"] == t3_fresh.loc["ball x", "TACIT"] != "—"  # from TACIT's per-step log
+    assert t3.loc["ball x", "A2 3D VT fusion"] == "—"  # its log is gone
+    [line] = [x for x in with_logs["markdown"].splitlines() if x.startswith("Not in Table III")]
+    assert "ball primary A2 3D VT fusion seed 1" in line and "seed 2" in line and "TACIT" not in line
+
+
+@pytest.mark.slow
 def test_report_from_summaries_alone_matches_the_report_from_logs(tmp_path):
     log = _log()
     _store_cells(tmp_path / "reports", log)

@@ -10,7 +10,8 @@ Metrics (one function each):
 * ``min_fingertip_distance``: minimum fingertip-centre to object distance over the first
   12 s and the three sensed fingertips.
 * ``failure_phase``: success / pre-arrival / post-arrival.
-* ``closest_approach``: palm at the minimum 3-D palm-object distance over the rollout.
+* ``closest_approach``: palm at the minimum 3-D distance to the object's located start position o_j (the
+  per-placement median of the first-frame object position) over the whole rollout.
 * ``attention_error``: object-to-attention-centroid and object-to-peak distances on the
   frames of the first 9 s strictly before the first tactile activation.
 
@@ -115,18 +116,41 @@ def failure_phase(reached: bool, success: bool) -> str:
     return "post-arrival" if reached else "pre-arrival"
 
 
-def closest_approach_index(palm, obj) -> int:
-    """Index of the frame of minimum 3-D palm-object distance over the whole rollout."""
+APPROACH_RULE = "located_start"  # the summaries' ``approach_rule``: q_j against o_j, not the moving object
+APPROACH_RULE_COLUMN = "approach_rule"
+
+
+def closest_approach_index(palm, located) -> int:
+    """Index of the frame at which the palm is closest (3-D) to the object's located start position
+    ``located`` (3,) over the whole rollout (paper §IV-D: q_j, "the palm at closest approach", with o_j the
+    evaluator's geometric location of the object per placement, before it moves). Against the simulated object
+    of each frame instead, a carried object would pick a frame of carrying, far from where it was located."""
     p = np.asarray(palm, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] == 0:
         raise ValueError(f"field 'palm': expected a non-empty (T, 3) array, got {p.shape}")
-    return int(np.argmin(_distance(p, _as_points(obj, p.shape[0], "obj"))))
+    o = np.asarray(located, dtype=np.float64)
+    if o.shape != (3,) or not np.isfinite(o).all():
+        raise ValueError(f"field 'located': expected a finite (3,) object position, got {o.shape}")
+    return int(np.argmin(_distance(p, o[None, :])))
 
 
-def closest_approach(palm, obj) -> np.ndarray:
-    """Palm at closest approach q_j (paper §IV-D, Eq. 5): palm position (3,) at the frame of
-    minimum 3-D palm-object distance over the whole rollout. Args ``palm (T,3)``, ``obj (T,3)``."""
-    return np.asarray(palm, dtype=np.float64)[closest_approach_index(palm, obj)].copy()
+def closest_approach(palm, located) -> np.ndarray:
+    """Palm at closest approach q_j (paper §IV-D, Eq. 5): the palm position (3,) at the frame of minimum 3-D
+    distance to the located object position o_j (``located`` (3,)) over the whole rollout. ``palm (T,3)``."""
+    return np.asarray(palm, dtype=np.float64)[closest_approach_index(palm, located)].copy()
+
+
+def located_positions(df: pd.DataFrame) -> pd.DataFrame:
+    """o_j of every trial's placement (paper §IV-D): the per-placement median of the first-frame object position
+    (x, y, z) over the trials of one task / split / policy / seed / placement; one row per trial (the trial keys,
+    ``lx, ly, lz``). The simulator knows each trial's object exactly; the median is the paper's evaluator (a
+    geometric detector per placement, robust to occlusion), so a trial's own start jitter stays in its error."""
+    keys = trial_keys(df)
+    first = df.sort_values(keys + ["step"]).groupby(keys, sort=True).head(1)
+    med_keys = [k for k in keys if k != "trial"] + ["placement"]
+    cols = {f"obj_{a}": f"l{a}" for a in AXES}
+    med = first.groupby(med_keys)[list(cols)].transform("median").rename(columns=cols)
+    return pd.concat([first[keys].reset_index(drop=True), med.reset_index(drop=True)], axis=1)
 
 
 def moved_frames(obj, config: EvalConfig = EvalConfig()) -> np.ndarray:
@@ -234,7 +258,8 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
 
     One row per trial with the trial keys and placement/session plus: ``reach``,
     ``min_tip_distance`` (m), ``success``, ``phase``, ``moved``, ``q_x, q_y`` (palm at closest
-    approach), ``off_x, off_y`` (palm minus object at closest approach), ``obj0_x, obj0_y``
+    approach to o_j, ``located_positions``), ``off_x, off_y`` (q minus o_j), ``approach_rule``
+    (``APPROACH_RULE``: which closest approach a stored summary holds), ``obj0_x, obj0_y``
     (object at the first frame), ``o_x, o_y`` (per-placement median of ``obj0`` over the trials
     of the same task/split/policy/seed/placement), ``first_activation_time`` (s, NaN if none),
     ``duration`` (s) and ``n_steps``. Frames after the trial's horizon (its ``horizon_s``
@@ -250,11 +275,13 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
     if df.empty:
         raise ValueError("trial log: expected at least one row, got none")
     keys = trial_keys(df)
+    located = located_positions(df).set_index(keys)
     rows = []
     for key, g in df.sort_values(keys + ["step"]).groupby(keys, sort=True):
         key = key if isinstance(key, tuple) else (key,)
+        o = located.loc[key if len(keys) > 1 else key[0], [f"l{a}" for a in AXES]].to_numpy(dtype=np.float64)
         try:
-            rows.append(_summarise_one(g, dict(zip(keys, key)), config))
+            rows.append(_summarise_one(g, dict(zip(keys, key)), config, o))
         except ValueError as exc:
             raise ValueError(f"trial {dict(zip(keys, key))}: {exc}") from None
     out = pd.DataFrame(rows)
@@ -268,8 +295,9 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
     return out
 
 
-def _summarise_one(g: pd.DataFrame, row: dict, config: EvalConfig) -> dict:
-    """Metrics of one trial's rows (sorted by step); see ``summarise_trials``."""
+def _summarise_one(g: pd.DataFrame, row: dict, config: EvalConfig, located: np.ndarray) -> dict:
+    """Metrics of one trial's rows (sorted by step), ``located`` its placement's o_j (x, y, z); see
+    ``summarise_trials``."""
     t_all = g["time"].to_numpy(dtype=np.float64)
     horizon = float(g["horizon_s"].iloc[0]) if "horizon_s" in g else config.horizon
     g = g[t_all - t_all[0] <= horizon + 1e-9]  # the rollout's own horizon
@@ -278,14 +306,15 @@ def _summarise_one(g: pd.DataFrame, row: dict, config: EvalConfig) -> dict:
     tips = np.stack([_xyz(g, f"tip{i}") for i in range(TIP_COUNT)], axis=1)
     r = reach(t, palm, obj, config)
     s = bool(g["success"].any())
-    k = closest_approach_index(palm, obj)
+    k = closest_approach_index(palm, located)
     first = first_activation_index(g["tactile_active"].to_numpy(dtype=bool))
     row.update(
         placement=g["placement"].iloc[0],
         session=g["session"].iloc[0] if "session" in g else 0,
         reach=r, min_tip_distance=min_fingertip_distance(t, tips, obj, config), success=s,
         phase=failure_phase(r, s), moved=object_moved(obj, config),
-        q_x=palm[k, 0], q_y=palm[k, 1], off_x=palm[k, 0] - obj[k, 0], off_y=palm[k, 1] - obj[k, 1],
+        q_x=palm[k, 0], q_y=palm[k, 1], off_x=palm[k, 0] - located[0], off_y=palm[k, 1] - located[1],
+        **{APPROACH_RULE_COLUMN: APPROACH_RULE},
         obj0_x=obj[0, 0], obj0_y=obj[0, 1],
         first_activation_time=(t[first] - t[0]) if first is not None else np.nan,
         duration=t[-1] - t[0], n_steps=len(g),

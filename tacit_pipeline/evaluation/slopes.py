@@ -10,7 +10,13 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from tacit_pipeline.evaluation.metrics import EvalConfig, group_keys, summarise_trials
+from tacit_pipeline.evaluation.metrics import (
+    APPROACH_RULE,
+    APPROACH_RULE_COLUMN,
+    EvalConfig,
+    group_keys,
+    summarise_trials,
+)
 
 
 @dataclass(frozen=True)
@@ -124,3 +130,27 @@ def tracking_slopes(trials_df: pd.DataFrame, config: EvalConfig = EvalConfig()) 
                            n_placements=int(g["placement"].nunique()), n_degenerate=0)
             rows.append(row)
     return pd.DataFrame(rows)
+
+
+def approach_rows(summary: pd.DataFrame, logs: pd.DataFrame | None = None,
+                  config: EvalConfig = EvalConfig()) -> tuple[pd.DataFrame, list[tuple]]:
+    """The per-trial rows whose closest approach is the paper's (``metrics.APPROACH_RULE``: against the located
+    start o_j), for Table III and the offsets figure. A checkpoint whose stored summary holds an earlier rule's
+    (against the moving object) is summarised again from its per-step rows in ``logs`` where they exist here;
+    where they do not, it is left out and returned among the cells (task, split, policy, seed) that say so."""
+    if summary.empty:
+        return summary, []
+    keys = group_keys(summary)
+    current = summary[APPROACH_RULE_COLUMN].eq(APPROACH_RULE) if APPROACH_RULE_COLUMN in summary else \
+        pd.Series(False, index=summary.index)
+    out, gone = [summary[current]], []
+    for key, g in summary[~current].groupby(keys, sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        rows = None
+        if logs is not None and not logs.empty and all(k in logs for k in keys):
+            rows = logs[np.logical_and.reduce([logs[k].eq(v).to_numpy() for k, v in zip(keys, key)])]
+        if rows is not None and len(rows) and rows["trial"].nunique() == len(g):
+            out.append(summarise_trials(rows, config))
+        else:
+            gone.append(tuple(dict(zip(keys, key)).get(k) for k in ("task", "split", "policy", "seed")))
+    return pd.concat(out, ignore_index=True), gone

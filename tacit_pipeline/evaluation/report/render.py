@@ -35,7 +35,7 @@ from tacit_pipeline.evaluation.report.paper_tables import (
 from tacit_pipeline.evaluation.report.sources import SHADOW_MARK, mark_shadowed, sources_notes, table_sources
 from tacit_pipeline.evaluation.report.stage_tables import table_controls_by_seed, table_failures, table_stages
 from tacit_pipeline.evaluation.report.views import _split, _summary, _tasks
-from tacit_pipeline.evaluation.slopes import tracking_slopes
+from tacit_pipeline.evaluation.slopes import approach_rows, tracking_slopes
 
 
 def markdown_table(df: pd.DataFrame) -> str:
@@ -94,7 +94,9 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         else summaries
     has_log = trials_df is not None and not trials_df.empty
     has_trials = not summary.empty
-    slopes = tracking_slopes(summary, cfg.eval) if not summary.empty else pd.DataFrame(
+    # Table III and the offsets figure: the paper's closest approach only (``slopes.approach_rows``)
+    approach, approach_gone = approach_rows(summary, trials_df if has_log else None, cfg.eval)
+    slopes = tracking_slopes(approach, cfg.eval) if not approach.empty else pd.DataFrame(
         columns=["task", "policy", "seed", "axis", "beta", "ci_low", "ci_high"])
     att = ev.attention_error_summary(trials_df, cfg.eval) if has_log and all(
         c in trials_df for c in ev.ATTENTION_COLUMNS) else pd.DataFrame(
@@ -168,6 +170,12 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         csv = tab.to_csv().encode()
         files.append(atomic_write_bytes(out / f"{name}.csv", csv))
         md += [f"## {title}", "", markdown_table(tab), ""]
+        if name == "table3_slopes" and approach_gone:
+            md += [f"Not in Table III ({MISSING}): " + "; ".join(
+                f"{t} {sp} {_label(p)} seed {int(sd)}" for t, sp, p, sd in approach_gone)
+                + ". Their stored summaries hold the closest approach of an earlier rule (against the moving object, "
+                "not the located start o_j) and their per-step logs are not on this machine; a rollout run again "
+                "fills them.", ""]
         if name == "table4_sim_success":
             design = sim_design_lines(summary, cfg)
             md += (["Design of these runs:", ""] + [f"- {line}" for line in design] + [""] if design else
@@ -185,9 +193,9 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
             if has_log and (trials_df["task"] == task).any():
                 figs.append((f"fig_distance_{task}.png", f"{task}: mean palm-to-object distance",
                              plot_distance_over_time(trials_df, task, cfg)))
-            if (summary["task"] == task).any():
+            if not approach.empty and (approach["task"] == task).any():
                 figs.append((f"fig_offsets_{task}.png", f"{task}: palm offsets at closest approach",
-                             plot_closest_offsets(summary, task, cfg)))
+                             plot_closest_offsets(approach, task, cfg)))
         files.append(atomic_write_bytes(out / "trial_summary.csv", summary.to_csv(index=False).encode()))
     if coverage is not None and len(coverage_frame(coverage)):
         figs.append(("fig_coverage.png", "label coverage", plot_coverage(coverage)))
