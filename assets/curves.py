@@ -10,6 +10,7 @@ from policies.config import ALL_POLICY_NAMES
 from policies.learning_curve import learning_curve
 from tacit_pipeline.common.figures import figure_png
 from tacit_pipeline.common.tasks import task_spec
+from tacit_pipeline.evaluation.blind_replay import BLIND
 from tacit_pipeline.evaluation.report.learning_curves import plot_learning_curves, table_learning_curves
 from tacit_pipeline.evaluation.rollout import RolloutConfig
 
@@ -20,7 +21,8 @@ from .raw import sim_config
 from .resources import TacitSettings
 from .training import train_config
 
-CURVE_POLICIES = dg.StaticPartitionsDefinition(list(ALL_POLICY_NAMES))
+# every policy, and the object-blind reference (assets.blind: one row at steps 0, nothing trained)
+CURVE_POLICIES = dg.StaticPartitionsDefinition(list(ALL_POLICY_NAMES) + [BLIND.policy])
 CURVE_SEED = 1  # the primary training seed (paper §IV-C)
 
 
@@ -62,6 +64,8 @@ def curves_asset(task: str) -> dg.AssetsDefinition:
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         policy = context.partition_key
         out = curve_dir(settings, task, policy)
+        if policy == BLIND.policy:
+            return blind_curve_result(context, settings, task, out)
         cfg = train_config(settings, settings.curve_val_episodes, budget=max(settings.curve_budgets))
         rc = curve_rollout_config(settings, task)
         cl = ClosedLoopConfig(workers=settings.eval_workers, rollout=rc, sim=sim_config(settings),
@@ -94,4 +98,21 @@ def curves_asset(task: str) -> dg.AssetsDefinition:
         })
 
     return _asset
+
+
+def blind_curve_result(context, settings: TacitSettings, task: str, out: Path) -> dg.MaterializeResult:
+    """The ``blind_replay`` partition: the object-blind reference on the curve's trial design, one row (steps 0)."""
+    from tacit_pipeline.common.atomic import atomic_write_bytes
+
+    from .blind import blind_curve
+
+    rc = curve_rollout_config(settings, task)
+    cl = ClosedLoopConfig(workers=settings.eval_workers, rollout=rc, sim=sim_config(settings))
+    curves = blind_curve(context, settings, task, rc, cl).assign(step_option=None)  # no training step
+    csv = out / "learning_curve.csv"
+    atomic_write_bytes(csv, curves.to_csv(index=False).encode())
+    return dg.MaterializeResult(metadata={
+        "policy": f"{BLIND.policy} ({BLIND.label}, not trained)", "trials_per_snapshot": int(curves["trials"].iloc[0]),
+        "table": dg.MetadataValue.md(table_learning_curves(curves).to_markdown(index=False)),
+        "path": dg.MetadataValue.path(str(csv))})
 

@@ -13,6 +13,7 @@ import dagster as dg
 
 from tacit_pipeline.common.tasks import task_names, task_spec
 
+from .blind import BLIND_SPLITS, blind_rollout_asset
 from .curves import curves_asset
 from .episodes import episode_labels_asset, new_episodes_sensor
 from .evaluation import SPLITS, benchmark_report_asset, report_asset, rollout_asset
@@ -43,11 +44,12 @@ def executor_for(name: str) -> dg.ExecutorDefinition:
 
 def task_assets(task: str) -> list[dg.AssetsDefinition]:
     """Every asset of one task's group: raw demonstrations, per-episode labels, label store, coverage and
-    training set, the policy x seed checkpoints, primary and held-out rollouts, the report, learning curves,
-    the LeRobot export and the episode viewer."""
+    training set, the policy x seed checkpoints, primary and held-out rollouts, the object-blind reference's
+    rollouts (assets.blind), the report, learning curves, the LeRobot export and the episode viewer."""
     return [raw_demonstrations_asset(task), episode_labels_asset(task), labels_asset(task), coverage_asset(task),
             training_set_asset(task), policy_asset(task), *(rollout_asset(task, n) for n in SPLITS),
-            report_asset(task), curves_asset(task), lerobot_export_asset(task), episode_view_asset(task)]
+            *(blind_rollout_asset(task, n) for n in BLIND_SPLITS), report_asset(task), curves_asset(task),
+            lerobot_export_asset(task), episode_view_asset(task)]
 
 
 def build_definitions(tasks: Iterable[str] | None = None) -> dg.Definitions:

@@ -36,6 +36,8 @@ from .resources import TacitSettings
 from .training import POLICY_PARTITIONS, checkpoint_dir, partition_policy_seed, train_config
 
 SPLITS = {"rollouts": "primary", "heldout_rollouts": "heldout"}
+# the object-blind reference's rollout assets (assets.blind), which every report reads beside them
+BLIND_SPLITS = {"blind_rollouts": "primary", "blind_heldout_rollouts": "heldout"}
 
 
 def rollout_path(settings: TacitSettings, task: str, split: str, policy: str, seed: int) -> Path:
@@ -195,7 +197,8 @@ def report_asset(task: str) -> dg.AssetsDefinition:
     tasks = report_tasks(task)
 
     @dg.asset(key=[task, "report"], group_name=task, kinds={"markdown"},
-              deps=[dg.AssetKey([t, n]) for t in tasks for n in ("rollouts", "heldout_rollouts", "label_coverage")],
+              deps=[dg.AssetKey([t, n]) for t in tasks for n in ("rollouts", "heldout_rollouts", "label_coverage",
+                                                                   *BLIND_SPLITS)],
               description="The paper's Tables II, III, VI, the held-out table, label coverage and the figures, "
                           "with a stage table (counts, Wilson intervals, TACIT's Fisher p) and a failure table "
                           "(last stage reached, the paper's categories) per task, from every per-trial summary "
@@ -228,7 +231,7 @@ def benchmark_report_asset(tasks: tuple[str, ...]) -> dg.AssetsDefinition:
     """One report over every simulation-benchmark task: Table IV with a row per task and Table V with each
     task's stage metrics, from whichever rollouts exist ('—' for the rest), and the design each run used."""
     @dg.asset(key=[BENCHMARK_GROUP, "report"], group_name=BENCHMARK_GROUP, kinds={"markdown"},
-              deps=[dg.AssetKey([t, n]) for t in tasks for n in SPLITS]
+              deps=[dg.AssetKey([t, n]) for t in tasks for n in (*SPLITS, *BLIND_SPLITS)]
               + [dg.AssetKey([t, "label_coverage"]) for t in tasks],
               description="The simulation benchmark (§IV 'Simulation'): Table IV (success per evaluation seed "
                           f"{', '.join(map(str, EVAL_SEEDS))}, mean ± SD and pooled counts) and Table V (held-out "

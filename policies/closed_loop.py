@@ -274,3 +274,88 @@ def example_from_npz(path) -> dict | None:
         return None
     with np.load(path) as z:
         return {k: (z[k].item() if z[k].ndim == 0 else z[k]) for k in z.files}
+
+
+def replay_protocol(task: str, cfg: ClosedLoopConfig, n_action_steps: int) -> ClosedLoopConfig:
+    """``cfg`` for the object-blind reference (``evaluation.blind_replay``): the rollout config of ``trial_configs``
+    with the given ``n_action_steps`` (a trained policy's, so that the design equals the one it sits beside)."""
+    rc, _ = trial_configs(task, cfg)
+    return dataclasses.replace(cfg, rollout=dataclasses.replace(rc, n_action_steps=int(n_action_steps)))
+
+
+def _run_replay_session(args) -> pd.DataFrame:
+    actions, task, meta, cfg, session_index, queue = args
+    import torch
+
+    from tacit_pipeline.evaluation.blind_replay import BlindReplay, clock_builder
+    from tacit_pipeline.evaluation.rollout import run_trials
+    from tacit_pipeline.sim.env import SimEnv
+
+    torch.set_num_threads(cfg.torch_threads)
+    rc, _ = trial_configs(task, cfg)
+    rc = dataclasses.replace(rc, session_seeds=(rc.session_seeds[session_index],))
+    per_session = len(rc.placements) * rc.trials_per_placement
+
+    def make_env():
+        env = SimEnv(task, cfg.sim)
+        return HeldoutEnv(env, task) if cfg.split == "heldout" else env
+
+    def trial_done(done: int, total: int, info: dict) -> None:
+        if queue is None:
+            return
+        from tacit_pipeline.evaluation.metrics import summarise_trials
+
+        row = summarise_trials(info["log"]).iloc[0]
+        queue.put({"session": session_index, "done": done, "total": total, "placement": info["placement"],
+                   "reach": bool(row["reach"]), "success": bool(info["success"]),
+                   "min_tip_distance_mm": float(1000 * row["min_tip_distance"]), "seconds": float(info["wall_s"])})
+
+    policy = BlindReplay(actions, rc.n_action_steps)
+    df = run_trials(make_env, policy, clock_builder(rc.fps), meta, rc, progress=trial_done)
+    df["session"] = session_index
+    df["eval_seed"] = int(rc.session_seeds[0])
+    df["trial"] = df["trial"] + session_index * per_session
+    return df
+
+
+def evaluate_replay(actions, task: str, meta: dict, config: ClosedLoopConfig, n_action_steps: int,
+                    progress=None, on_trial=None) -> pd.DataFrame:
+    """Trial logs (one row per step) of the object-blind reference (``evaluation.blind_replay.BlindReplay`` over
+    ``actions``, one demonstration's recorded joint targets) on the trial design of ``config`` with
+    ``n_action_steps`` (``replay_protocol``): the sessions, placements, seeds, horizon and simulator of a trained
+    policy's rollouts (§IV-D), run in ``config.workers`` processes. ``progress`` / ``on_trial`` as
+    ``evaluate_checkpoint``'s."""
+    import queue as queue_mod
+    import time
+
+    config = replay_protocol(task, config, n_action_steps)
+    rc, _ = trial_configs(task, config)
+    meta = dict(meta, split=config.split, **config.extra_meta)
+    actions = np.asarray(actions, dtype=np.float64)
+    if config.workers <= 1 or len(rc.session_seeds) <= 1:
+        direct, results = _Direct(on_trial), []
+        for s in range(len(rc.session_seeds)):
+            results.append(_run_replay_session((actions, task, meta, config, s, direct)))
+            if progress:
+                progress(s + 1, len(rc.session_seeds))
+        return pd.concat(results, ignore_index=True)
+    ctx = mp.get_context("spawn")
+    with ctx.Manager() as manager, ctx.Pool(min(config.workers, len(rc.session_seeds))) as pool:
+        q = manager.Queue()
+        pending = [pool.apply_async(_run_replay_session, ((actions, task, meta, config, s, q),))
+                   for s in range(len(rc.session_seeds))]
+        done = 0
+        while done < len(pending) or not q.empty():
+            try:
+                item = q.get(timeout=0.5)
+                if on_trial is not None:
+                    on_trial(item)
+            except queue_mod.Empty:
+                pass
+            finished = sum(r.ready() for r in pending)
+            for k in range(done, finished):
+                if progress:
+                    progress(k + 1, len(pending))
+            done = finished
+            time.sleep(0.01 if done < len(pending) else 0)
+        return pd.concat([r.get() for r in pending], ignore_index=True)

@@ -306,6 +306,13 @@ def _rank(e: StoredSummary) -> tuple:
 
 
 OTHER_BUDGET = "another budget"  # ``shadowed_by`` of a summary left out for its training budget
+REFERENCE_FIELD = "reference"  # a settings field naming an untrained reference run (evaluation.blind_replay)
+
+
+def is_reference(e: StoredSummary) -> bool:
+    """True for a reference run that was never trained (its settings name ``REFERENCE_FIELD``, as the object-blind
+    replay's do): it has no training budget nor step option and belongs beside every budget's policies."""
+    return bool((e.record.get("settings") or {}).get(REFERENCE_FIELD))
 
 
 def budget_of(e: StoredSummary) -> int | None:
@@ -318,9 +325,11 @@ OTHER_STEP_OPTION = "another training step"  # ``shadowed_by`` of a summary left
 BASELINE_STEP = "baseline"
 
 
-def step_option_of(e: StoredSummary) -> str:
+def step_option_of(e: StoredSummary) -> str | None:
     """The training-step option of a summary's run: its settings' ``step_option``, recorded only where it is
-    not the baseline (``policies.checkpoint_info.settings_record``)."""
+    not the baseline (``policies.checkpoint_info.settings_record``); None for a reference run (never trained)."""
+    if is_reference(e):
+        return None
     return str((e.record.get("settings") or {}).get("step_option", BASELINE_STEP))
 
 
@@ -336,7 +345,8 @@ def select_sources(entries: list[StoredSummary], budget: int | None = None,
     """The no-pooling rule: one summary per cell (task, split, policy, seed) and, with ``budget``, only runs
     trained for ``budget`` steps (a report compares policies of one budget: `make run`'s report its 2,000-step
     runs, the study's its 8,000-step ones; the others are listed with ``shadowed_by`` ``OTHER_BUDGET``); with
-    ``step_option``, only runs of that training step (``step_option_of``; others: ``OTHER_STEP_OPTION``).
+    ``step_option``, only runs of that training step (``step_option_of``; others: ``OTHER_STEP_OPTION``). A
+    reference run (``is_reference``: not trained, e.g. the object-blind replay) is kept whatever the filters.
     Among a cell's summaries: ``_rank``. Returns the per-trial
     rows of the chosen summaries (with ``source`` and ``run_id`` columns; a bool column that some
     chosen summary lacks becomes pandas' nullable boolean, missing there) and one row per entry
@@ -344,7 +354,9 @@ def select_sources(entries: list[StoredSummary], budget: int | None = None,
     by_cell: dict[tuple, list[StoredSummary]] = {}
     chosen, rows = [], []
     for e in entries:
-        if budget is not None and budget_of(e) not in (None, budget):  # never in a table of another budget
+        if is_reference(e):  # not trained: beside every budget's and every step option's policies
+            by_cell.setdefault(tuple(e.cell), []).append(e)
+        elif budget is not None and budget_of(e) not in (None, budget):  # never in a table of another budget
             rows.append(_source_row(e, tuple(e.cell), used=False, shadowed_by=OTHER_BUDGET, candidates=1))
         elif step_option is not None and e.record.get("settings") and step_option_of(e) != step_option:
             rows.append(_source_row(e, tuple(e.cell), used=False, shadowed_by=OTHER_STEP_OPTION, candidates=1))

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from tacit_pipeline.common.tasks import EVAL_SEEDS, task_label, task_names, task_scene
+from tacit_pipeline.evaluation.blind_replay import BLIND, BlindReplayConfig
 from tacit_pipeline.evaluation.metrics import EvalConfig
 
 MISSING = "—"
@@ -16,6 +17,7 @@ POLICY_LABELS = {
     "tacit_contact": "TACIT-contact",
     "tacit": "TACIT",
     "tacit_oracle": "TACIT oracle (true object position)",
+    BLIND.policy: BLIND.label,  # the object-blind reference (evaluation.blind_replay), not trained
 }
 MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",  # (scene family, measure) or measure
                   "reach": "reached", "moved": "moved", "success": "success",
@@ -68,6 +70,9 @@ class ReportConfig:
     # between the paper's baselines, 10-43 %, and TACIT, 67-73 %): policies that have not learned the task
     learned_success_rate: float = 0.5
     eval: EvalConfig = field(default_factory=EvalConfig)  # metric definitions
+    # the object-blind reference: its store key (policy, seed) and label; a row / column beside the main policies of
+    # Tables II, III, IV, V, the held-out, stage and approach tables, and the per-metric notes (report.blind)
+    blind: BlindReplayConfig = field(default_factory=BlindReplayConfig)
 
 
 def _label(policy: str) -> str:

@@ -18,12 +18,12 @@ from tacit_pipeline.evaluation.report.config import (
     _measure_label,
     _task_name,
 )
-from tacit_pipeline.evaluation.report.views import _cell, _measures, _split, _tasks
+from tacit_pipeline.evaluation.report.views import _blind, _cell, _measures, _split, _tasks
 
 
 def table_reach_success(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
     """Table II (paper §V-A): reach and success counts "k/n" per policy (rows) and task,
-    primary split, training seed ``primary_seed``."""
+    primary split, training seed ``primary_seed``, and the object-blind reference's row (``cfg.blind``)."""
     s = _split(summary, cfg.primary_split, cfg)
     out = {}
     for task in _tasks(s, cfg):
@@ -32,8 +32,11 @@ def table_reach_success(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig(
             for p in cfg.main_policies:
                 c = _cell(s, task, p, cfg.primary_seed, m)
                 col.append(MISSING if c is None else f"{c[0]}/{c[1]}")
+            c = _cell(s, task, cfg.blind.policy, cfg.blind.seed, m)
+            col.append(MISSING if c is None else f"{c[0]}/{c[1]}")
             out[f"{_task_name(task)} {m}"] = col
-    return pd.DataFrame(out, index=pd.Index([_label(p) for p in cfg.main_policies], name="Policy"))
+    return pd.DataFrame(out, index=pd.Index([_label(p) for p in cfg.main_policies] + [cfg.blind.label],
+                                            name="Policy"))
 
 
 def _fmt_slope(r) -> str:
@@ -44,7 +47,8 @@ def _fmt_slope(r) -> str:
 
 def table_slopes(slopes: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
     """Table III (paper §V-A): tracking slope β with its 95 % placement-bootstrap interval,
-    "β [low, high]", rows task/axis, columns policies (primary split, seed ``primary_seed``)."""
+    "β [low, high]", rows task/axis, columns policies (primary split, seed ``primary_seed``) and the object-blind
+    reference (``cfg.blind``)."""
     s = _split(slopes, cfg.primary_split, cfg)
     rows, index = [], []
     for task in _tasks(s, cfg):
@@ -54,10 +58,13 @@ def table_slopes(slopes: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd
                 g = s[(s["task"] == task) & (s["policy"] == p) & (s["seed"] == cfg.primary_seed)
                       & (s["axis"] == axis)] if not s.empty else s
                 row.append(_fmt_slope(None if g.empty else g.iloc[0]))
+            g = _blind(s, task, cfg)
+            g = g[g["axis"] == axis] if not g.empty else g
+            row.append(_fmt_slope(None if g.empty else g.iloc[0]))
             rows.append(row)
             index.append(f"{task} {axis}")
     return pd.DataFrame(rows, index=pd.Index(index, name="Task / axis"),
-                        columns=[_label(p) for p in cfg.main_policies])
+                        columns=[_label(p) for p in cfg.main_policies] + [cfg.blind.label])
 
 
 def table_controls(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
@@ -85,12 +92,15 @@ def table_heldout(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig(),
     baseline's in percentage points, and the number of held-out placement cases where the
     reference policy is higher / lower than each baseline (ties omitted). ``tasks`` (default:
     ``cfg.tasks`` and any present) and per-task ``measures`` (default ``cfg.heldout_measures``)
-    choose the rows; a measure the log lacks renders as "—"."""
+    choose the rows; a measure the log lacks renders as "—". The object-blind reference's count (``cfg.blind``)
+    follows the policies' counts."""
     s = _split(summary, cfg.heldout_split, cfg)
+    blind = s
     s = s[s["seed"] == cfg.primary_seed] if not s.empty else s
     base = [p for p in cfg.main_policies if p != cfg.reference_policy]
     ref_label = _label(cfg.reference_policy)
-    cols = ([_label(p) for p in cfg.main_policies] + [f"{ref_label} − {_label(b)} (pp)" for b in base]
+    cols = ([_label(p) for p in cfg.main_policies] + [cfg.blind.label]
+            + [f"{ref_label} − {_label(b)} (pp)" for b in base]
             + [f"{ref_label} vs. {_label(b)}" for b in base])
     rows, index = [], []
     for task in (list(tasks) if tasks is not None else _tasks(s, cfg)):
@@ -99,6 +109,8 @@ def table_heldout(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig(),
             have = m in t.columns
             groups = {p: (t[t["policy"] == p] if have and not t.empty else t.iloc[0:0]) for p in cfg.main_policies}
             row = [MISSING if g.empty else f"{int(g[m].astype(bool).sum())}/{len(g)}" for g in groups.values()]
+            g = _blind(blind, task, cfg) if have else t.iloc[0:0]
+            row.append(MISSING if g.empty else f"{int(g[m].astype(bool).sum())}/{len(g)}")
             ref = groups[cfg.reference_policy]
             for b in base:
                 other = groups[b]
@@ -133,14 +145,16 @@ def _eval_seed_column(s: pd.DataFrame) -> str:
 def table_sim_success(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
     """Table IV (paper §V, simulation): per simulation-benchmark task (rows) and policy, success
     across the evaluation seeds (``seed_rates_cell``), primary split, training seed
-    ``primary_seed``; "—" where a task or policy has no trials."""
-    s = _split(summary, cfg.primary_split, cfg)
-    s = s[s["seed"] == cfg.primary_seed] if not s.empty else s
+    ``primary_seed``, and the object-blind reference (``cfg.blind``); "—" where a task or policy has no trials."""
+    primary = _split(summary, cfg.primary_split, cfg)
+    s = primary[primary["seed"] == cfg.primary_seed] if not primary.empty else primary
     rows = []
     for task in cfg.sim_tasks:
         row = []
-        for p in cfg.main_policies:
+        for p in cfg.main_policies + (cfg.blind.policy,):
             g = s[(s["task"] == task) & (s["policy"] == p)] if not s.empty else s
+            if p == cfg.blind.policy:
+                g = _blind(primary, task, cfg)
             if g.empty:
                 row.append(MISSING)
                 continue
@@ -148,7 +162,7 @@ def table_sim_success(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig())
             row.append(seed_rates_cell(per_seed["sum"].astype(int).tolist(), per_seed["count"].tolist()))
         rows.append(row)
     return pd.DataFrame(rows, index=pd.Index([benchmark_label(t) for t in cfg.sim_tasks], name="Task"),
-                        columns=[_label(p) for p in cfg.main_policies])
+                        columns=[_label(p) for p in cfg.main_policies] + [cfg.blind.label])
 
 
 def sim_design_lines(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> list[str]:
@@ -175,12 +189,14 @@ def sim_design_lines(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) 
 def table_approach(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
     """Approach diagnostics (paper §V-A): per task and policy (primary split and seed), the
     median [IQR] minimum fingertip distance in mm and the success / pre-arrival /
-    post-arrival counts."""
+    post-arrival counts; the object-blind reference (``cfg.blind``) is the last row of each task."""
     s = _split(summary, cfg.primary_split, cfg)
     rows, index = [], []
     for task in _tasks(s, cfg):
-        for p in cfg.main_policies:
+        for p in cfg.main_policies + (cfg.blind.policy,):
             g = s[(s["task"] == task) & (s["policy"] == p) & (s["seed"] == cfg.primary_seed)] if not s.empty else s
+            if p == cfg.blind.policy:
+                g = _blind(s, task, cfg)
             index.append(f"{task} {_label(p)}")
             if g.empty:
                 rows.append([MISSING] * 4)

@@ -18,6 +18,7 @@ import pandas as pd
 from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.common.figures import figure_png, plot_attention_overlay
 from tacit_pipeline.evaluation import metrics as ev
+from tacit_pipeline.evaluation.report.blind import blind_notes
 from tacit_pipeline.evaluation.report.config import MISSING, ReportConfig, _label
 from tacit_pipeline.evaluation.report.coverage import coverage_frame, plot_coverage, table_coverage
 from tacit_pipeline.evaluation.report.figures import plot_closest_offsets, plot_distance_over_time
@@ -159,6 +160,11 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
                f"pooled; {SHADOW_MARK} marks a cell for which summaries of other settings exist). The distance-over-"
                "time figures and the attention table need per-step logs, which exist on this machine for: "
                + ("; ".join(logged) if logged else "none") + ".", ""]
+    notes = blind_notes(summary, slopes, cfg)
+    if notes:  # per metric, whether a policy blind to the object already passes it (report.blind)
+        md += [f"## Object-blind reference ({cfg.blind.label})", "",
+               "The centre demonstration's actions replayed whatever the scene (docs/evaluation.md); per metric, "
+               "whether it already passes:", ""] + [f"- {n}" for n in notes] + [""]
     shadowed = [] if sources is None or sources.empty else \
         [tuple(r) for r in sources.loc[sources["used"] & (sources["candidates"] > 1),
                                        ["task", "split", "policy", "seed"]].itertuples(index=False)]

@@ -11,7 +11,7 @@ from tacit_pipeline.common.tasks import task_scene
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation.failures import FAILURE_CATEGORIES
 from tacit_pipeline.evaluation.report.config import MEASURE_LABELS, MISSING, ReportConfig, _label, _measure_label
-from tacit_pipeline.evaluation.report.views import _cell, _measures, _split, _tasks
+from tacit_pipeline.evaluation.report.views import _blind, _cell, _measures, _split, _tasks
 from tacit_pipeline.evaluation.statistics import fisher_exact_p, wilson_interval
 from tacit_pipeline.sim.stages import STAGE_CHAINS, SUCCESS_STAGES, TASK_STAGES
 
@@ -67,19 +67,23 @@ def table_stages(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportCon
     success) each main policy's count on ``split`` (default primary) at seed ``primary_seed`` with its Wilson
     95 % interval, and the two-sided Fisher exact p of the reference policy (TACIT) against each baseline. A
     policy without trials, or a log without the stage, renders "—" (the success stage, placed / inserted, is
-    the success rule itself: a log without it counts the trial's ``success``)."""
+    the success rule itself: a log without it counts the trial's ``success``). The object-blind reference's count
+    (``cfg.blind``, with its interval) follows the policies' counts."""
     s = _split(summary, split or cfg.primary_split, cfg)
+    blind = _blind(s, task, cfg)
     s = s[(s["task"] == task) & (s["seed"] == cfg.primary_seed)] if not s.empty else s
     base = [p for p in cfg.main_policies if p != cfg.reference_policy]
-    cols = [_label(p) for p in cfg.main_policies] + [f"p, {_label(cfg.reference_policy)} vs. {_label(b)}"
-                                                     for b in base]
+    cols = [_label(p) for p in cfg.main_policies] + [cfg.blind.label] + [
+        f"p, {_label(cfg.reference_policy)} vs. {_label(b)}" for b in base]
     # the stage that is the success rule falls back on the trial's success where a log predates the stages
     done = f"{ev.STAGE_PREFIX}{SUCCESS_STAGES[task]}" if task in SUCCESS_STAGES else None
     rows, index = [], []
     for m in _stage_measures(task):
         groups = {p: s[s["policy"] == p] if not s.empty else s for p in cfg.main_policies}
         counts = {p: _counts(g, m) or (_counts(g, "success") if m == done else None) for p, g in groups.items()}
-        rows.append(_count_row(counts, cfg.reference_policy, base, cfg))
+        row = _count_row(counts, cfg.reference_policy, base, cfg)
+        b = None if blind.empty else _counts(blind, m) or (_counts(blind, "success") if m == done else None)
+        rows.append(row[:len(counts)] + [MISSING if b is None else count_cell(*b, cfg)] + row[len(counts):])
         index.append(MEASURE_LABELS.get((task_scene(task), m), MEASURE_LABELS.get(m, m)))
     return pd.DataFrame(rows, index=pd.Index(index, name="Stage"), columns=cols)
 
@@ -92,8 +96,10 @@ def table_failures(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportC
     first) and by category
     (``failures.failure_category``: wrong location = pre-arrival; reached, not secured; secured, not placed /
     inserted; out of time while still holding). Trials whose logs lack the stages count under "stages not
-    logged" (a column shown only when some trial needs it)."""
+    logged" (a column shown only when some trial needs it). The object-blind reference (``cfg.blind``) is the
+    last row."""
     s = _split(summary, split or cfg.primary_split, cfg)
+    blind = _blind(s, task, cfg)
     s = s[(s["task"] == task) & (s["seed"] == cfg.primary_seed)] if not s.empty else s
     # a failed trial never reaches the stage that is the success rule itself (ball's placed, peg's inserted)
     chain = ["none"] + [c for c in STAGE_CHAINS.get(task, ()) if c != SUCCESS_STAGES.get(task)]
@@ -102,8 +108,8 @@ def table_failures(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportC
     cat_cols = [CATEGORY_LABELS[c].format(done=done) for c in FAILURE_CATEGORIES]
     cols = ["Trials", "Success"] + last_cols + cat_cols
     rows = []
-    for p in cfg.main_policies:
-        g = s[s["policy"] == p] if not s.empty else s
+    for p in cfg.main_policies + (cfg.blind.policy,):
+        g = blind if p == cfg.blind.policy else s[s["policy"] == p] if not s.empty else s
         if g.empty:
             rows.append([MISSING] * len(cols))
             continue
@@ -112,7 +118,8 @@ def table_failures(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportC
         cats = failed["failure"] if "failure" in failed else pd.Series(["unstaged"] * len(failed), dtype=object)
         rows.append([str(len(g)), str(len(g) - len(failed))] + [str(int((last == c).sum())) for c in chain]
                     + [str(int(last.isna().sum()))] + [str(int((cats == c).sum())) for c in FAILURE_CATEGORIES])
-    out = pd.DataFrame(rows, index=pd.Index([_label(p) for p in cfg.main_policies], name="Policy"), columns=cols)
+    out = pd.DataFrame(rows, index=pd.Index([_label(p) for p in cfg.main_policies] + [cfg.blind.label],
+                                            name="Policy"), columns=cols)
     optional = ["Last: not logged", cat_cols[FAILURE_CATEGORIES.index("unstaged")]]
     return out.drop(columns=[c for c in optional if out[c].isin([MISSING, "0"]).all()])
 

@@ -38,3 +38,10 @@ def _cell(s: pd.DataFrame, task: str, policy: str, seed: int, measure: str) -> t
 
 def _measures(task: str, cfg: ReportConfig) -> tuple[str, ...]:
     return dict(cfg.control_measures).get(task, cfg.default_measures)
+
+
+def _blind(s: pd.DataFrame, task: str, cfg: ReportConfig) -> pd.DataFrame:
+    """The object-blind reference's trials of ``task`` in ``s`` (its store key ``cfg.blind``; empty when not run)."""
+    if s is None or s.empty:
+        return s.iloc[0:0] if s is not None else pd.DataFrame()
+    return s[(s["task"] == task) & (s["policy"] == cfg.blind.policy) & (s["seed"] == cfg.blind.seed)]
