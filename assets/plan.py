@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from policies.config import POLICY_NAMES
 from tacit_pipeline.common.tasks import task_names
+from tacit_pipeline.evaluation.blind_replay import BLIND
 
 from .training import SEEDS
 
@@ -34,6 +35,13 @@ def data_stages(tasks: tuple[str, ...]) -> list[list[Step]]:
     ]
 
 
+def blind_steps(tasks: tuple[str, ...], heldout: bool) -> list[Step]:
+    """The object-blind reference's rollouts of ``tasks`` (assets.blind: no training, one cheap step per task), its
+    held-out split too where the plan rolls out held-out trials, so that every report has its row."""
+    names = ("blind_rollouts", "blind_heldout_rollouts") if heldout else ("blind_rollouts",)
+    return [(",".join(f"{t}/{n}" for n in names), None) for t in tasks]
+
+
 def stages(name: str = "default", parts=None) -> list[list[Step]]:
     """The stages of plan ``name``; ``parts`` selects parts of the study plan (``study.PARTS``; None:
     all). The study plan here lists every step; ``run_all`` leaves out the cells already stored."""
@@ -51,18 +59,22 @@ def stages(name: str = "default", parts=None) -> list[list[Step]]:
         out = data_stages(benchmark)
         out.append([(f"{t}/policy,{t}/rollouts,{t}/heldout_rollouts", f"{p}|1")
                     for t in benchmark for p in SIM_POLICIES])
+        out.append(blind_steps(benchmark, heldout=True))
         out.append([("benchmark/report", None)])
         return out
     out = data_stages(robot_like)
     if name == "default":
         # Table II's ball and peg columns, Table III's rows and the approach table of both tasks
         out.append([(f"{t}/policy,{t}/rollouts", f"{p}|1") for t in robot_like for p in DEFAULT_POLICIES])
+        out.append(blind_steps(robot_like, heldout=False))
         out.append([(f"{t}/report", None) for t in robot_like])
     elif name == "curves":
         out.append([("ball/learning_curves", p) for p in CURVE_POLICIES])
+        out.append([("ball/learning_curves", BLIND.policy)])  # the object-blind row beside the curves
         out.append([("ball/report", None)])
     elif name == "reproduce":
         out.append([(f"{t}/policy,{t}/rollouts,{t}/heldout_rollouts", f"{p}|{s}")
                     for t in robot_like for p in POLICY_NAMES for s in SEEDS])
+        out.append(blind_steps(robot_like, heldout=True))
         out.append([(f"{t}/report", None) for t in robot_like])
     return out

@@ -176,6 +176,8 @@ def print_study(sp, settings, jobs: int) -> None:
 
 
 def print_skips(sp) -> None:
+    for reason in sp.blind_skipped:
+        print(f"skip object-blind reference: {reason}", flush=True)
     for s, reasons in sp.skipped:
         print(f"skip {s.selection} --partition {s.partition}: " + "; ".join(reasons), flush=True)
     for s, reasons in sp.narrowed:

@@ -167,3 +167,30 @@ def store_status(settings: TacitSettings, run: ExpectedRun) -> StoreStatus:
         return StoreStatus(False, f"{what}: no summary of these design and settings (digest {run.digest}); the "
                                   f"store has {', '.join(others)} of others", kind="other")
     return StoreStatus(False, f"{what}: no summary stored")
+
+
+def blind_store_status(settings: TacitSettings, task: str, split: str) -> StoreStatus:
+    """Whether the store holds the object-blind reference's summary (``assets.blind``) of ``task`` on ``split`` for
+    the current design (a trained policy's, ``planned_design`` of ``BlindReplayConfig.design_policy``) and simulator
+    settings, with every trial. Its settings also name the replayed demonstration, which only the raw episodes tell,
+    so an entry of this design and simulator counts whichever demonstration it names (the study reruns it with
+    ``--rerun``)."""
+    from tacit_pipeline.evaluation.blind_replay import BLIND
+
+    from .evaluation import sim_record
+
+    design = planned_design(settings, task, BLIND.design_policy, split)
+    trials = len(design["placements"]) * design["trials_per_placement"] * len(design["session_seeds"])
+    what = f"{task} {BLIND.policy} {split}"
+    store = ts.store_dir(settings.reports_dir, task)
+    prefix = ts.entry_name(BLIND.policy, BLIND.seed, split, "")
+    for entry in sorted(store.glob(f"{prefix}*")) if store.is_dir() else []:
+        try:
+            stored = ts.read_summary(entry, task=task)
+        except ValueError as exc:
+            return StoreStatus(False, f"{what}: stored summary unreadable: {exc}", entry, "unreadable")
+        rec = stored.record
+        if rec["design"] == design and rec["settings"].get("sim") == sim_record(settings, task) \
+                and int(rec["trials"]) >= trials:
+            return StoreStatus(True, f"{what}: stored, {rec['trials']} trials, in {entry}", entry, "stored")
+    return StoreStatus(False, f"{what}: no summary of this design stored")

@@ -12,6 +12,11 @@ column has finished before seeds 2 and 3 start; within a stage the cheapest step
 estimate of ``study_estimate`` at the measured rates). The plan starts with the data stages of the
 tasks it trains on and ends with the reports of its tables.
 
+The object-blind reference (``assets.blind``, not trained) gets one cheap step per task the plan evaluates, its
+held-out split too where the task has held-out cells, after the training stages and before the reports
+(``blind_stage``); resume
+leaves out a split whose reference summary is stored (``stored_runs.blind_store_status``).
+
 Resume: a cell whose summary the store already holds for the current design and settings
 (``stored_runs``) is left out of its step, and a step with no cell left is skipped; the data stages
 keep only the tasks with a step left. ``--only`` (``TACIT_STUDY_PARTS``) selects parts: ``table4``,
@@ -223,6 +228,7 @@ class StudyPlan:
     stages: list[list[Step]]
     steps: list[StudyStep]
     skipped: list[tuple[StudyStep, list[str]]] = field(default_factory=list)  # every cell stored
+    blind_skipped: list[str] = field(default_factory=list)  # object-blind reference splits already stored
     narrowed: list[tuple[StudyStep, list[str]]] = field(default_factory=list)  # some cells stored
     status: dict[tuple, object] = field(default_factory=dict)  # cell key -> stored_runs.StoreStatus
     tasks: tuple[str, ...] | None = None  # the tasks kept; None: every task
@@ -241,6 +247,33 @@ def study_settings(settings: TacitSettings) -> TacitSettings:
     if settings.train_step_option == AUTO:
         changes["train_step_option"] = STUDY_STEP_OPTION
     return settings.model_copy(update=changes) if changes else settings
+
+
+def blind_stage(settings: TacitSettings, steps: list[StudyStep], trained: tuple[str, ...], resume: bool,
+                skipped: list[str]) -> list[Step]:
+    """One object-blind reference step per task of ``steps`` (its splits: those of the task's cells), less the
+    splits stored (with ``resume``; their reasons go to ``skipped``). A task the plan does not train reads the raw
+    demonstrations already on this machine, or simulates them first where there are none (``raw_demonstrations``
+    in the step)."""
+    from .stored_runs import blind_store_status
+
+    names = {"primary": "blind_rollouts", "heldout": "blind_heldout_rollouts"}
+    splits: dict[str, set[str]] = {}
+    for s in steps:
+        splits.setdefault(s.task, set()).update(s.splits)
+    out = []
+    for task, wanted in splits.items():
+        left = []
+        for split in (sp for sp in names if sp in wanted):
+            status = blind_store_status(settings, task, split) if resume else None
+            if status is not None and status.done:
+                skipped.append(status.reason)
+            else:
+                left.append(f"{task}/{names[split]}")
+        if left:
+            raw = [] if task in trained or settings.manifest_path(task).exists() else [f"{task}/raw_demonstrations"]
+            out.append((",".join(raw + left), None))
+    return out
 
 
 def study_plan(settings: TacitSettings, parts=None, resume: bool = True, tasks=None) -> StudyPlan:
@@ -269,6 +302,9 @@ def study_plan(settings: TacitSettings, parts=None, resume: bool = True, tasks=N
     plan.stages = data_stages(trained) if trained else []
     for seed in sorted({s.seed for s in plan.steps}):
         plan.stages.append([s.step for s in plan.steps if s.seed == seed])
+    blind = blind_stage(settings, study_steps(parts, tasks), trained, resume, plan.blind_skipped)
+    if blind:
+        plan.stages.append(blind)
     reports = report_steps(parts, tasks)
     if reports:
         plan.stages.append(reports)

@@ -120,6 +120,33 @@ def rollout_estimate(settings: TacitSettings, task: str, policy: str, seed: int,
                     f"{split} {run.trials} trials x {run.horizon_steps} steps x {_ms(name)}")
 
 
+def blind_estimate(settings: TacitSettings, selection: str) -> Estimate:
+    """An object-blind reference step (``assets.blind``): its trials at the measured control-step time (an upper
+    bound: the replay costs no policy time), after raw demonstrations where the step simulates them."""
+    from tacit_pipeline.evaluation.blind_replay import BLIND
+
+    from .blind import BLIND_SPLITS
+    from .stored_runs import planned_design
+
+    parts = []
+    for key in selection.split(","):
+        task, _, name = key.partition("/")
+        if name == "raw_demonstrations":
+            parts.append(data_estimate(settings, key))
+            continue
+        design = planned_design(settings, task, BLIND.design_policy, BLIND_SPLITS[name])
+        trials = len(design["placements"]) * design["trials_per_placement"] * len(design["session_seeds"])
+        steps = int(round(design["horizon_s"] * design["control_rate_hz"]))
+        rate_name = CONTROL_STEP.get(task)
+        if rate_name is None:
+            return Estimate(None, f"{BLIND_SPLITS[name]}: {trials} trials, no measured control-step time for {task}")
+        parts.append(Estimate(trials * steps * rate(rate_name), f"blind {BLIND_SPLITS[name]} {trials} trials x "
+                                                                 f"{steps} steps x {_ms(rate_name)}"))
+    if any(p.seconds is None for p in parts):
+        return Estimate(None, "; ".join(p.basis for p in parts))
+    return Estimate(sum(p.seconds for p in parts), " + ".join(p.basis for p in parts))
+
+
 def data_estimate(settings: TacitSettings, selection: str) -> Estimate:
     """A data step of ``plan.data_stages``: raw demonstrations, the episode-labels backfill, or labels,
     coverage and training set."""
@@ -144,6 +171,8 @@ def step_estimate(settings: TacitSettings, step: Step, trained: bool = False) ->
     from .study import rollout_cells
 
     selection, partition = step
+    if "/blind_" in selection:
+        return blind_estimate(settings, selection)
     if selection.endswith("/report"):
         return Estimate(rate("report_s"), f"report {rate('report_s'):.0f} s")
     cells = rollout_cells(selection, partition)

@@ -102,9 +102,15 @@ def test_study_plan_steps_and_their_order(tmp_path):
     plan = study_plan(s, resume=False)
     steps = [st for stage in plan.stages for st in stage]
     assert len(steps) == len(set(steps))  # no step twice
-    data = [st for st in steps if st[1] in (None, ALL_EPISODES) and not st[0].endswith("/report")]
+    data = [st for st in steps if st[1] in (None, ALL_EPISODES) and not st[0].endswith("/report")
+            and "/blind_" not in st[0]]
     assert len(data) == 3 * 5 and plan.stages[0][0] == ("ball/raw_demonstrations", None)  # 5 tasks, 3 data stages
     assert plan.stages[-1] == [("ball/report", None), ("peg_grid/report", None), ("benchmark/report", None)]
+    # the object-blind reference: one step per evaluated task before the reports, held-out where the task has cells
+    blind = dict(plan.stages[-2])
+    assert set(blind) == {f"{t}/blind_rollouts,{t}/blind_heldout_rollouts" for t in
+                          ("ball", "peg_grid", "fruit", "cube", "handover") if t != "ball"} | {"ball/blind_rollouts"}
+    assert set(blind.values()) == {None}
     stages = rollout_steps(plan)
     assert len(stages) == 3 and sum(map(len, stages)) == 34  # 24 sim cells in 12 steps + 24 - 2 Table VI steps
     seeds = [{int(p.split("|")[1]) for _, p in st} for st in stages]
