@@ -115,8 +115,7 @@ def test_each_lockstep_trial_replays_from_its_own_reset_and_holds_the_last_actio
     rc = RolloutConfig(horizon_s=0.6, fps=20.0, n_action_steps=n, lockstep=2)  # 12 steps per trial
     assert lockstep_width(policy, rc) == 2  # stateless: the loop may batch it
     envs = [StepEnv(), StepEnv()]
-    # trial lengths differ (early finish is simulated by horizons: every trial runs 12 steps here, but three trials
-    # on two envs make the third start while the second is mid-way)
+    # three trials on two envs: the third starts in the first env once its first trial has finished
     specs = [(p, 0, {"trial": i}) for i, p in enumerate((0, 1, 2))]
     calls = []
 
@@ -217,3 +216,51 @@ def test_report_shows_the_blind_row_and_says_what_it_already_passes(tmp_path):
     summaries, sources = ts.select_sources(ts.read_store(tmp_path, ["ball", "peg"]), budget=2000)
     md = render_report(None, out_dir=tmp_path / "out2", config=CFG, summaries=summaries, sources=sources)["markdown"]
     assert "**peg, primary**: the object-blind replay entry is missing (materialise peg/blind_rollouts)" in md
+
+
+# --------------------------------------------------------------------------- end to end on the simulator
+
+
+@pytest.mark.slow  # two simulated ball demonstrations, five short closed-loop trials, the report (about a minute)
+def test_blind_asset_on_simulated_ball_stores_the_design_and_the_report_shows_it(tmp_path):
+    import dagster as dg
+
+    from assets.blind import blind_rollout_asset
+    from assets.evaluation import report_asset
+    from assets.raw import sim_config
+    from assets.resources import TacitSettings, write_json_atomic
+    from assets.stored_runs import planned_design
+    from tacit_pipeline.sim.cli import generate_dataset
+
+    settings = TacitSettings(root=str(tmp_path / "data"), reports_dir=str(tmp_path / "reports"), eval_sessions=1,
+                             eval_trials_per_placement=1, eval_horizon_s=1.5, eval_workers=1, camera_width=64,
+                             camera_height=36, train_step_option="baseline")
+    paths = generate_dataset("ball", settings.sim_raw_dir("ball"), n=2, seed=0, config=sim_config(settings),
+                             progress=False)
+    write_json_atomic(settings.manifest_path("ball"), {"task": "ball", "source": "simulator",
+                                                       "episodes": [str(p) for p in paths], "rejected": {},
+                                                       "warnings": []})
+    res = dg.materialize([blind_rollout_asset("ball", "blind_rollouts"), report_asset("ball")],
+                         resources={"settings": settings})
+    assert res.success
+    entries = [e for e in ts.read_store(settings.reports_dir, ["ball"]) if e.record["key"]["policy"] == BLIND.policy]
+    assert len(entries) == 1
+    rec = entries[0].record
+    # the trial design of a trained policy's rollouts, as the study's planner derives it for TACIT
+    assert rec["design"] == planned_design(settings, "ball", "tacit", "primary")
+    assert rec["key"]["seed"] == BLIND.seed and rec["trials"] == 5 and "budget_steps" not in rec["settings"]
+    assert rec["settings"]["demonstration"] == centre_episode(paths).name.removesuffix(".zarr")
+    assert rec["settings"][ts.REFERENCE_FIELD] == BLIND.label and rec["settings"]["sim"]["camera"] == [64, 36]
+    assert sorted(entries[0].trials["placement"]) == [0, 1, 2, 3, 4]
+    text = (tmp_path / "reports" / "ball" / "report.md").read_text()
+    row = next(s for s in text.splitlines() if s.startswith(f"| {BLIND.label} |"))
+    assert row.count("/5") == 2  # Table II: the reference's ball reach and success over its 5 trials
+    assert "- **ball, primary** (5 trials of" in text  # the per-metric notes
+    # the learning curve's reference row: steps 0, the curve's design (1 session x 5 placements x 2 trials)
+    from assets.curves import curve_dir, curves_asset
+
+    res = dg.materialize([curves_asset("ball")], resources={"settings": settings}, partition_key=BLIND.policy)
+    assert res.success
+    curve = pd.read_csv(curve_dir(settings, "ball", BLIND.policy) / "learning_curve.csv")
+    assert list(curve.policy) == [BLIND.policy] and list(curve.steps) == [0]
+    assert list(curve.trials) == [5 * settings.curve_trials_per_placement] and "stage_touched" in curve
