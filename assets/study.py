@@ -25,15 +25,15 @@ table5, ``table6`` = its three seeds, ``all`` = everything. ``--tasks`` (``TACIT
 some tasks only (``peg_grid``: its Table IV and V cells and its Table VI columns), so that one task's
 rows finish before the study spends its time on the others.
 
-Budget: every policy of the study trains ``policies.config.STUDY_BUDGET_STEPS`` of its profile (8,000 steps
-in the ``cpu`` profile, chosen from the ball learning curve) unless ``TACIT_TRAIN_MAX_STEPS`` sets one
+Budget: every policy of the study trains ``policies.config.study_budget`` of its profile and action frame (each
+chosen from a ball learning curve by a rule written before it ran) unless ``TACIT_TRAIN_MAX_STEPS`` sets one
 (``study_settings``).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from policies.config import STUDY_BUDGET_STEPS, STUDY_STEP_OPTION
+from policies.config import STUDY_STEP_OPTION, study_budget
 from policies.step_options import AUTO
 from tacit_pipeline.common.tasks import task_names
 
@@ -236,12 +236,12 @@ class StudyPlan:
 
 def study_settings(settings: TacitSettings) -> TacitSettings:
     """The settings the study runs with: ``settings`` with its profile's study budget
-    (``policies.config.STUDY_BUDGET_STEPS``) where no budget is set (``train_max_steps`` 0), and the study's
+    and action frame (``policies.config.study_budget``) where no budget is set (``train_max_steps`` 0), and the study's
     training-step option (``STUDY_STEP_OPTION``) where ``train_step_option`` is ``auto``; a budget or an option
     set (``TACIT_TRAIN_MAX_STEPS``, ``TACIT_TRAIN_STEP_OPTION``) stays. ``run_all`` passes the result to every
     step it starts."""
     changes: dict = {}
-    budget = STUDY_BUDGET_STEPS.get(settings.profile)
+    budget = study_budget(settings.profile, settings.action_frame)
     if settings.train_max_steps <= 0 and budget is not None:
         changes["train_max_steps"] = budget
     if settings.train_step_option == AUTO:

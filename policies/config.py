@@ -271,12 +271,20 @@ def _cpu() -> TrainConfig:
     )
 
 
-# The step budget the study trains every policy for, per profile (ours): the ball learning curve of A1, A2
-# and TACIT to 8,000 steps (docs/results.md "The budget question") met the choice rule written before the
-# run at 4,000 and at 8,000 steps, and 8,000 placed 6 more trials than 4,000 (the rule's margin is 5), so
-# 8,000 it is, on one 8,000-step cosine (``with_budget``). `make run` keeps the profile's 2,000 steps to
-# stay within its time; a profile without an entry trains its own budget.
-STUDY_BUDGET_STEPS: dict[str, int] = {"cpu": 8000}
+# The step budget the study trains every policy for, per profile and action frame (ours: the paper's 3,000
+# epochs do not fit this CPU), each chosen from a ball learning curve of A1, A2 and TACIT by a rule written before
+# that curve ran (docs/results.md "The budget question"). Relative actions: 8,000 (the rule met at 4,000 and 8,000,
+# and 8,000 placed 6 more trials than 4,000, past the margin of 5). `make run` keeps the profile's 2,000 steps to
+# stay within its time; a (profile, frame) without an entry trains the profile's own budget.
+STUDY_BUDGET_STEPS: dict[tuple[str, str], int] = {("cpu", "relative"): 8000}
+
+
+def study_budget(profile: str, action_frame: str = "") -> int | None:
+    """The study's budget of ``profile`` under ``action_frame`` ("": the profile's own frame), or None."""
+    frame = action_frame or profile_config(profile).policy.action_frame
+    return STUDY_BUDGET_STEPS.get((profile, frame))
+
+
 # The training-step option of the study (policies.step_options) where ``train_step_option`` is left at
 # ``auto``: the baseline, the step its first cells (Table VI seed 1, Table IV's first) were trained with, so
 # that a table compares policies trained alike; another option starts a study of its own (its own run profile

@@ -184,17 +184,17 @@ def test_the_study_trains_its_profiles_budget_unless_one_is_set(tmp_path):
     from assets.study import study_settings
     from policies.config import STUDY_BUDGET_STEPS
 
-    s = study_settings(paper_settings(tmp_path))
-    assert s.train_max_steps == STUDY_BUDGET_STEPS["cpu"] == 8000
+    s = study_settings(paper_settings(tmp_path, action_frame="relative"))  # the recipe whose curve chose 8,000
+    assert s.train_max_steps == STUDY_BUDGET_STEPS[("cpu", "relative")] == 8000
     # the cells it expects are those of that budget, on a cosine that spans it
     run = expected_run(s, "ball", "tacit", 1, "primary")
     assert (run.settings["budget_steps"], run.settings["schedule_steps"]) == (8000, 8000)
     assert study_settings(paper_settings(tmp_path, train_max_steps=3000)).train_max_steps == 3000
     assert study_settings(paper_settings(tmp_path, profile="paper")).train_max_steps == 0  # no entry: its own
     # the step option: the study's where auto, one set stays (and names its own run profile)
-    assert s.train_step_option == "baseline" and s.run_profile == "cpu-8000steps"
-    bf16 = study_settings(paper_settings(tmp_path, train_step_option="bf16"))
-    assert bf16.train_step_option == "bf16" and bf16.run_profile == "cpu-8000steps-bf16"
+    assert s.train_step_option == "baseline" and s.run_profile == "cpu-8000steps-relative"
+    bf16 = study_settings(paper_settings(tmp_path, train_step_option="bf16", action_frame="relative"))
+    assert bf16.train_step_option == "bf16" and bf16.run_profile == "cpu-8000steps-relative-bf16"
 
 
 def test_estimate_counts_training_and_every_trial_at_its_horizon(tmp_path):
