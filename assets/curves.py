@@ -7,7 +7,7 @@ import pandas as pd
 
 from policies.closed_loop import ClosedLoopConfig
 from policies.config import ALL_POLICY_NAMES
-from policies.learning_curve import learning_curve
+from policies.learning_curve import curve_rows, learning_curve, written_snapshots
 from tacit_pipeline.common.figures import figure_png
 from tacit_pipeline.common.tasks import task_spec
 from tacit_pipeline.evaluation.blind_replay import BLIND
@@ -24,6 +24,9 @@ from .training import train_config
 # every policy, and the object-blind reference (assets.blind: one row at steps 0, nothing trained)
 CURVE_POLICIES = dg.StaticPartitionsDefinition(list(ALL_POLICY_NAMES) + [BLIND.policy])
 CURVE_SEED = 1  # the primary training seed (paper §IV-C)
+# the table of a partial curve (``TacitSettings.curve_partial``): the snapshots written so far; reports read only
+# ``learning_curve.csv``, the finished run's
+PARTIAL_CURVE = "learning_curve_partial.csv"
 
 
 def curve_profile(settings: TacitSettings) -> str:
@@ -82,9 +85,19 @@ def curves_asset(task: str) -> dg.AssetsDefinition:
                              f"placement {info['placement']}): reach {info['reach']}, success {info['success']}, "
                              f"min tip {info['min_tip_distance_mm']:.0f} mm, {info['seconds']:.0f} s")
 
-        curves = learning_curve(policy, training_set_path(settings, task), out, task, tuple(settings.curve_budgets),
-                                cfg, CURVE_SEED, cl, log=context.log.info, on_train_record=on_record, on_trial=on_trial)
-        csv = out / "learning_curve.csv"
+        budgets = tuple(settings.curve_budgets)
+        if settings.curve_partial:  # the snapshots written so far, while (or after) the run trains elsewhere
+            snaps = written_snapshots(out, budgets)
+            if not snaps:
+                raise ValueError(f"{task}/{policy} curve: setting 'curve_partial': expected snapshots of {budgets} "
+                                 f"under {out}/snapshots, found none (train the curve first)")
+            context.log.info(f"{task}/{policy} curve (partial): snapshots {sorted(snaps)} of {budgets}")
+            curves = curve_rows(policy, snaps, out, task, CURVE_SEED, cl, log=context.log.info, on_trial=on_trial)
+            csv = out / PARTIAL_CURVE
+        else:
+            curves = learning_curve(policy, training_set_path(settings, task), out, task, budgets, cfg, CURVE_SEED,
+                                    cl, log=context.log.info, on_train_record=on_record, on_trial=on_trial)
+            csv = out / "learning_curve.csv"
         from tacit_pipeline.common.atomic import atomic_write_bytes
 
         # the training step it measured, and the action frame by name (not only in the run's digest)

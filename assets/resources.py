@@ -100,6 +100,9 @@ class TacitSettings(dg.ConfigurableResource):
     curve_sessions: int = int(os.environ.get("TACIT_CURVE_SESSIONS", "1"))  # evaluation sessions (the task's seeds)
     curve_trials_per_placement: int = int(os.environ.get("TACIT_CURVE_TRIALS", "2"))
     curve_val_episodes: int = int(os.environ.get("TACIT_CURVE_VAL_EPISODES", "0"))  # demos held out of the curve run
+    # evaluate only the snapshots the curve's run has written so far (it may still be training in another process)
+    # into learning_curve_partial.csv; each snapshot's trials are kept and reused by the finished curve
+    curve_partial: bool = os.environ.get("TACIT_CURVE_PARTIAL", "0").lower() in ("1", "true", "yes")
     skip_bad_episodes: bool = False  # True: malformed episodes are skipped and listed by a failing check
 
     def demos(self, task: str) -> int:

@@ -24,6 +24,7 @@ from tacit_pipeline.evaluation.metrics import STAGE_PREFIX, summarise_trials
 from .config import TrainConfig
 
 CURVE_LOG = "curve_step{step:07d}.parquet"
+CURVE_LOG_RECORD = "curve_step{step:07d}.json"  # what a snapshot's stored trial logs were run on (its reuse key)
 
 
 def history_at(history: list[dict], step: int) -> dict:
@@ -52,6 +53,66 @@ def curve_row(policy_name: str, step: int, summary: pd.DataFrame, slopes: pd.Dat
     return row
 
 
+def _snapshot_key(snapshot, closed_loop_config, task: str) -> dict:
+    """What a snapshot's evaluation depends on: the snapshot file's bytes (sha256) and the trial design, simulator
+    and observation settings of the closed loop that runs it."""
+    import hashlib
+
+    from tacit_pipeline.evaluation.trial_store import design_record
+
+    from .closed_loop import checkpoint_protocol, trial_configs
+
+    cfg = checkpoint_protocol(str(snapshot), task, closed_loop_config)
+    rc, oc = trial_configs(task, cfg)
+    return {"snapshot_sha256": hashlib.sha256(Path(snapshot).read_bytes()).hexdigest(),
+            "design": design_record(rc), "split": cfg.split, "sim": repr(cfg.sim), "observation": repr(oc),
+            "max_placements": int(cfg.max_placements)}
+
+
+def evaluate_snapshot(policy_name: str, step: int, snapshot, out_dir, task: str, seed: int, closed_loop_config,
+                      on_trial: Callable[[dict], None] | None = None) -> pd.DataFrame:
+    """The trial logs of one snapshot on the curve's design, kept beside the run (``CURVE_LOG``) with the key they
+    were run on (``CURVE_LOG_RECORD``: the snapshot's bytes and the closed loop's design and settings). A snapshot
+    evaluated before with the same key is read back instead of run again, so a curve whose training stopped and
+    resumed, or whose early snapshots were evaluated while it trained (``TacitSettings.curve_partial``), spends
+    no trial twice."""
+    import json
+
+    from tacit_pipeline.common.atomic import atomic_write_bytes
+    from tacit_pipeline.evaluation.rollout import write_parquet_atomic
+
+    from .closed_loop import evaluate_checkpoint
+
+    log_path, rec_path = (Path(out_dir) / f.format(step=step) for f in (CURVE_LOG, CURVE_LOG_RECORD))
+    key = _snapshot_key(snapshot, closed_loop_config, task)
+    if log_path.exists() and rec_path.exists() and json.loads(rec_path.read_text()) == key:
+        return pd.read_parquet(log_path)
+    logs, _ = evaluate_checkpoint(snapshot, task, dict(task=task, policy=policy_name, seed=seed, steps=step),
+                                  closed_loop_config, on_trial=on_trial)
+    write_parquet_atomic(logs, log_path)
+    atomic_write_bytes(rec_path, json.dumps(key, indent=1, sort_keys=True).encode())
+    return logs
+
+
+def curve_rows(policy_name: str, snapshots: dict[int, str], out_dir, task: str, seed: int, closed_loop_config,
+               history: list[dict] | None = None, log: Callable[[str], None] = print,
+               on_trial: Callable[[dict], None] | None = None) -> pd.DataFrame:
+    """One curve row per snapshot (``{step: checkpoint}``, ascending), each evaluated by ``evaluate_snapshot``."""
+    from tacit_pipeline.evaluation.slopes import tracking_slopes
+
+    rows = []
+    for step in sorted(snapshots):
+        log(f"{task}/{policy_name}: evaluating the step-{step} snapshot")
+        logs = evaluate_snapshot(policy_name, step, snapshots[step], out_dir, task, seed, closed_loop_config,
+                                 on_trial=on_trial)
+        summary = summarise_trials(logs)
+        row = curve_row(policy_name, step, summary, tracking_slopes(summary), history_at(history or [], step))
+        log(f"{task}/{policy_name} step {step}: reach {row['reach']}/{row['trials']}, success "
+            f"{row['success']}/{row['trials']}, median min tip distance {row['min_tip_distance_mm']:.0f} mm")
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def learning_curve(policy_name: str, training_set_path, out_dir, task: str, budgets: tuple[int, ...],
                    train_config: TrainConfig, seed: int, closed_loop_config, log: Callable[[str], None] = print,
                    on_train_record: Callable[[dict], None] | None = None,
@@ -63,10 +124,6 @@ def learning_curve(policy_name: str, training_set_path, out_dir, task: str, budg
     design); ``on_train_record`` receives the training loop's records, ``on_trial`` each
     finished trial. Returns the curve table (one row per budget, ascending).
     """
-    from tacit_pipeline.evaluation.rollout import write_parquet_atomic
-    from tacit_pipeline.evaluation.slopes import tracking_slopes
-
-    from .closed_loop import evaluate_checkpoint
     from .train import train
 
     budgets = tuple(sorted({int(b) for b in budgets}))
@@ -84,17 +141,13 @@ def learning_curve(policy_name: str, training_set_path, out_dir, task: str, budg
     missing = [b for b in budgets if b not in result.snapshots]
     if missing:
         raise RuntimeError(f"learning curve {policy_name}: snapshots {missing}: missing under {out_dir}/snapshots")
-    rows = []
-    for step in budgets:
-        log(f"{task}/{policy_name}: evaluating the step-{step} snapshot")
-        logs, _ = evaluate_checkpoint(result.snapshots[step], task,
-                                      dict(task=task, policy=policy_name, seed=seed, steps=step),
-                                      closed_loop_config, on_trial=on_trial)
-        write_parquet_atomic(logs, Path(out_dir) / CURVE_LOG.format(step=step))
-        summary = summarise_trials(logs)
-        slopes = tracking_slopes(summary)
-        row = curve_row(policy_name, step, summary, slopes, history_at(result.loss_history, step))
-        log(f"{task}/{policy_name} step {step}: reach {row['reach']}/{row['trials']}, success "
-            f"{row['success']}/{row['trials']}, median min tip distance {row['min_tip_distance_mm']:.0f} mm")
-        rows.append(row)
-    return pd.DataFrame(rows)
+    return curve_rows(policy_name, {b: result.snapshots[b] for b in budgets}, out_dir, task, seed,
+                      closed_loop_config, result.loss_history, log=log, on_trial=on_trial)
+
+
+def written_snapshots(out_dir, budgets: tuple[int, ...]) -> dict[int, str]:
+    """The snapshots of ``budgets`` that a curve's training run (finished or still running) has written so far."""
+    from .checkpoint import snapshot_paths
+
+    found = snapshot_paths(out_dir)
+    return {int(b): found[int(b)] for b in sorted(budgets) if int(b) in found}

@@ -118,6 +118,13 @@ def test_train_rollout_report(labelled, env):
     curve = pd.read_csv(labelled / "curves" / "cpu" / "tacit_oracle" / "learning_curve.csv")
     assert list(curve.steps) == [2, 4] and list(curve.trials) == [5, 5]
     assert (curve.reach <= curve.trials).all() and np.isfinite(curve.min_tip_distance_mm).all()
+    assert set(curve.action_frame) == {"absolute"}  # the paper's frame, by name
+    # a partial curve reads the snapshots written so far, and every snapshot's trials are reused, not run again
+    out = materialize(dict(env, TACIT_CURVE_PARTIAL="1"), "ball/learning_curves", "tacit_oracle")
+    assert "RUN_SUCCESS" in out and "curve trial" not in out and "snapshots [2, 4]" in out
+    partial = pd.read_csv(labelled / "curves" / "cpu" / "tacit_oracle" / "learning_curve_partial.csv")
+    pd.testing.assert_frame_equal(partial[["steps", "reach", "success", "min_tip_distance_mm"]],
+                                  curve[["steps", "reach", "success", "min_tip_distance_mm"]])
     out = materialize(env, "ball/report")
     report = Path(env["TACIT_REPORTS_DIR"]) / "ball" / "report.md"
     text = report.read_text()
