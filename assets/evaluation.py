@@ -175,6 +175,18 @@ def report_inputs(settings: TacitSettings, tasks) -> tuple[pd.DataFrame | None, 
     return ts.selected_logs(local, summaries), summaries, sources, len(local)
 
 
+def recipe_notice(settings: TacitSettings) -> str:
+    """The line under a report's title that says which recipe its policies were trained with (the filters of
+    ``report_inputs``): action frame, budget and schedule, training step."""
+    cfg = train_config(settings, 0)
+    frame = cfg.policy.action_frame
+    frame_text = "absolute joint targets (the paper's, DP3's)" if frame == "absolute" else f"{frame} actions"
+    return (f"Recipe of the policies shown: `{settings.profile}` profile, {frame_text}, {cfg.total_steps} training "
+            f"steps of a {cfg.schedule_steps}-step {cfg.lr_schedule} schedule, the {settings.step_option()} training "
+            "step. Stored summaries of other recipes are listed under Sources and not shown; the object-blind "
+            "reference, trained on nothing, is shown beside every recipe.")
+
+
 def report_metadata(res: dict, n_files: int, path: Path, sources: pd.DataFrame | None = None) -> dict:
     md = {"rollout_files": n_files, "report": dg.MetadataValue.md(res["markdown"]),
           "path": dg.MetadataValue.path(str(path))}
@@ -219,7 +231,7 @@ def report_asset(task: str) -> dg.AssetsDefinition:
                 break
         out_dir = Path(settings.reports_dir) / task
         res = render_report(logs, coverage, out_dir, attention_example=example, curves=read_curves(settings, task),
-                            summaries=summaries, sources=sources)
+                            summaries=summaries, sources=sources, notice=recipe_notice(settings))
         return dg.MaterializeResult(metadata=report_metadata(res, n_files, out_dir / "report.md", sources))
 
     return _asset
@@ -247,7 +259,8 @@ def benchmark_report_asset(tasks: tuple[str, ...]) -> dg.AssetsDefinition:
         coverage = {t: label_coverage(read_labels_store(labels_path(settings, t)), coverage_config(settings, t))
                     for t in tasks if labels_path(settings, t).exists()} or None
         out_dir = Path(settings.reports_dir) / BENCHMARK_GROUP
-        res = render_report(logs, coverage, out_dir, summaries=summaries, sources=sources)
+        res = render_report(logs, coverage, out_dir, summaries=summaries, sources=sources,
+                            notice=recipe_notice(settings))
         return dg.MaterializeResult(metadata=report_metadata(res, n_files, out_dir / "report.md", sources))
 
     return _asset

@@ -129,6 +129,8 @@ def test_train_rollout_report(labelled, env):
     report = Path(env["TACIT_REPORTS_DIR"]) / "ball" / "report.md"
     text = report.read_text()
     assert "Table II" in text and "TACIT" in text
+    assert "Recipe of the policies shown: `cpu` profile, absolute joint targets (the paper's, DP3's), 4 training" \
+        in text  # the recipe the report's filters keep
     assert "## Stages: ball, primary" in text and "## Failures: ball, primary" in text  # from the stage columns
     stages = pd.read_csv(Path(env["TACIT_REPORTS_DIR"]) / "ball" / "table_stages_ball.csv", index_col=0)
     assert stages.loc["touched", "TACIT"].endswith("%)") and stages.loc["touched", "TACIT"].split("/")[1][0] == "5"
