@@ -12,6 +12,7 @@ STAGES = ("touched", "grasped", "lifted", "over_basket", "released_inside", "pla
 
 def _row(policy, steps, reach, *stages, trials=20):
     return {"policy": policy, "steps": steps, "trials": trials, "reach": reach, "success": stages[-1],
+            "min_tip_distance_mm": 50.0,
             **{f"stage_{s}": k for s, k in zip(STAGES, stages)}}
 
 
@@ -55,3 +56,19 @@ def test_a_curve_without_a_voter_or_the_start_budget_is_refused():
     c = _curve({4000: {"a1_dp3": (0, *ZERO), "a2_vt_fusion": (0, *ZERO), "tacit": (1, *ZERO)}})
     with pytest.raises(ValueError, match="start budget 2000"):
         choose_budget(c)
+
+
+def test_the_curve_record_renders_the_walk_and_says_what_is_still_missing(tmp_path):
+    from tacit_pipeline.evaluation.report.curve_record import join_curves, render_curve_record, write_curve_record
+
+    c = _curve({2000: {"a1_dp3": (0, *ZERO), "a2_vt_fusion": (0, *ZERO), "tacit": (12, *ZERO)},
+                4000: {"a1_dp3": (10, *ZERO), "a2_vt_fusion": (10, *ZERO), "tacit": (17, 4, 0, 0, 0, 0, 0)}})
+    blind = pd.DataFrame([_row("blind_replay", 0, 20, 7, 4, 4, 4, 4, 4)])
+    md = render_curve_record(join_curves([c, blind]), "ball", (2000, 4000, 8000, 16000))
+    assert "the rule gives **4000 steps**" in md and "Still to evaluate: 8000, 16000" in md
+    md = render_curve_record(c, "ball", (2000, 4000))
+    assert "Every budget is in: this is the verdict." in md
+    with pytest.raises(ValueError, match="policy tacit steps 2000: expected one row, got 2"):
+        join_curves([c, c[c["policy"] == "tacit"]])
+    files = write_curve_record(tmp_path / "rec", [c, blind], "ball", (2000, 4000))
+    assert [f.suffix for f in files] == [".csv", ".md", ".png"] and len(pd.read_csv(files[0])) == 7
