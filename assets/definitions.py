@@ -21,6 +21,7 @@ from .export import lerobot_export_asset
 from .labels import coverage_asset, labels_asset, labels_check, training_set_asset
 from .raw import raw_demonstrations_asset, raw_validation_check
 from .resources import TacitSettings
+from .study import CONTROL_TASKS
 from .training import policy_asset
 from .viewer import episode_view_asset
 
@@ -57,7 +58,8 @@ def build_definitions(tasks: Iterable[str] | None = None) -> dg.Definitions:
     tasks = task_names() if tasks is None else tuple(tasks)
     benchmark = tuple(t for t in tasks if task_spec(t).benchmark)
     return dg.Definitions(
-        assets=[a for t in tasks for a in task_assets(t)] + [benchmark_report_asset(benchmark)],
+        assets=[a for t in tasks for a in task_assets(t)]
+        + [benchmark_report_asset(benchmark, tuple(t for t in CONTROL_TASKS if t in tasks))],
         asset_checks=[c for t in tasks for c in (raw_validation_check(t), labels_check(t))],
         sensors=[new_episodes_sensor(t) for t in tasks],
         resources={"settings": TacitSettings()},

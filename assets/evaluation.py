@@ -21,6 +21,7 @@ from tacit_pipeline.common.tasks import EVAL_SEEDS, task_names, task_spec
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation import trial_store as ts
 from tacit_pipeline.evaluation.demo_start import DemoStartConfig, plot_demo_start
+from tacit_pipeline.evaluation.report.config import ReportConfig
 from tacit_pipeline.evaluation.report.render import render_report
 from tacit_pipeline.evaluation.rollout import RolloutConfig, write_parquet_atomic
 from tacit_pipeline.evaluation.slopes import tracking_slopes
@@ -228,26 +229,44 @@ def report_asset(task: str) -> dg.AssetsDefinition:
 BENCHMARK_GROUP = "benchmark"
 
 
-def benchmark_report_asset(tasks: tuple[str, ...]) -> dg.AssetsDefinition:
+def benchmark_report_config(tasks: tuple[str, ...], control_tasks: tuple[str, ...]) -> ReportConfig:
+    """The study's report config (paper Tables IV, V and VI): Table VI over ``control_tasks`` (the study's,
+    ``assets.study.CONTROL_TASKS``: ball and peg_grid) in the paper's row order (``ReportConfig.control_measures``:
+    peg before ball), and a control task that is not a benchmark task (ball) read for Table VI alone
+    (``control_only_tasks``), so that Table II, the stage tables and the rest stay the benchmark tasks'."""
+    order = [t for t, _ in ReportConfig().control_measures]
+    ordered = sorted(control_tasks, key=lambda t: (order.index(t) if t in order else len(order),
+                                                   control_tasks.index(t)))
+    return ReportConfig(control_tasks=tuple(ordered), control_only_tasks=tuple(t for t in ordered if t not in tasks))
+
+
+def benchmark_report_asset(tasks: tuple[str, ...], control_tasks: tuple[str, ...] = ()) -> dg.AssetsDefinition:
     """One report over every simulation-benchmark task: Table IV with a row per task and Table V with each
-    task's stage metrics, from whichever rollouts exist ('—' for the rest), and the design each run used."""
+    task's stage metrics, from whichever rollouts exist ('—' for the rest), and the design each run used; and the
+    study's Table VI over ``control_tasks`` (the primary rollouts of those that are not benchmark tasks, e.g.
+    ball's, feed Table VI alone: ``benchmark_report_config``)."""
+    rc = benchmark_report_config(tasks, control_tasks)
+    read = tuple(dict.fromkeys(tasks + rc.control_only_tasks))
+
     @dg.asset(key=[BENCHMARK_GROUP, "report"], group_name=BENCHMARK_GROUP, kinds={"markdown"},
               deps=[dg.AssetKey([t, n]) for t in tasks for n in (*SPLITS, *BLIND_SPLITS)]
+              + [dg.AssetKey([t, "rollouts"]) for t in rc.control_only_tasks]
               + [dg.AssetKey([t, "label_coverage"]) for t in tasks],
               description="The simulation benchmark (§IV 'Simulation'): Table IV (success per evaluation seed "
                           f"{', '.join(map(str, EVAL_SEEDS))}, mean ± SD and pooled counts) and Table V (held-out "
-                          f"stage metrics, TACIT minus each baseline in pp) over {', '.join(tasks)}, from every "
+                          f"stage metrics, TACIT minus each baseline in pp) over {', '.join(tasks)}, Table VI over "
+                          f"{', '.join(rc.control_tasks or ())}, from every "
                           "per-trial summary stored under "
                           "reports_dir/<task>/trials, with the rollout design and a Sources table; missing cells "
                           "show as —.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
-        logs, summaries, sources, n_files = report_inputs(settings, tasks)
+        logs, summaries, sources, n_files = report_inputs(settings, read)
         context.log.info(f"benchmark: report over {int(sources['used'].sum()) if len(sources) else 0} per-trial "
-                         f"summaries ({len(sources)} found) and {n_files} local rollout logs of {', '.join(tasks)}")
+                         f"summaries ({len(sources)} found) and {n_files} local rollout logs of {', '.join(read)}")
         coverage = {t: label_coverage(read_labels_store(labels_path(settings, t)), coverage_config(settings, t))
                     for t in tasks if labels_path(settings, t).exists()} or None
         out_dir = Path(settings.reports_dir) / BENCHMARK_GROUP
-        res = render_report(logs, coverage, out_dir, summaries=summaries, sources=sources)
+        res = render_report(logs, coverage, out_dir, config=rc, summaries=summaries, sources=sources)
         return dg.MaterializeResult(metadata=report_metadata(res, n_files, out_dir / "report.md", sources))
 
     return _asset

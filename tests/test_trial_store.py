@@ -3,6 +3,7 @@ round trip with dtypes, one directory per design/settings, atomic replacement, r
 the store alone, the no-pooling rule, and one-line errors for malformed files."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 
@@ -337,3 +338,39 @@ def test_cpu_info_reads_the_model_and_the_isa_flags(tmp_path):
     assert info["model"] == "Some Xeon" and info["isa"] == ["avx2", "avx512f", "amx_tile"] and info["isa_known"]
     none = cpu_info(ProvenanceConfig(cpuinfo_path=str(tmp_path / "absent")))
     assert none["isa"] == [] and not none["isa_known"] and none["model"]
+
+
+def test_the_study_report_renders_one_table_vi_over_ball_and_peg_grid(tmp_path):
+    """The study's report (benchmark/report) reads ball's store for Table VI alone: a ball seed-1 control cell and a
+    peg_grid one are rows of its one Table VI, while Table II and the stage tables stay the benchmark tasks'."""
+    from assets.evaluation import benchmark_report_config
+
+    rows = block("ball", "tacit_contact", 1, 30, 29, 12) + block("peg_grid", "tacit_contact", 1, 9, 9, 4, n_moved=7)
+    rows += block("peg_grid", "tacit", 1, 9, 9, 5, n_moved=9)
+    _store_cells(tmp_path, pd.DataFrame(rows))
+    cfg = benchmark_report_config(("fruit", "cube", "peg_grid", "handover"), ("ball", "peg_grid"))
+    assert cfg.control_tasks == ("peg_grid", "ball") and cfg.control_only_tasks == ("ball",)  # the paper's order
+    cfg = dataclasses.replace(cfg, eval=CFG.eval)
+    summaries, sources = ts.select_sources(ts.read_store(tmp_path, ["fruit", "cube", "peg_grid", "handover", "ball"]))
+    res = render_report(None, None, tmp_path / "rep", cfg, summaries=summaries, sources=sources)
+    t6 = pd.read_csv(tmp_path / "rep" / "table6_controls.csv", index_col=0)
+    assert list(t6.index) == ["Peg grid moved (/9)", "Peg grid inserted (/9)", "Ball reached (/30)",
+                              "Ball placed (/30)"]
+    assert t6.loc["Ball reached (/30)", "TACIT-contact"] == "29, —, —"
+    assert t6.loc["Ball placed (/30)", "TACIT-contact"] == "12, —, —"
+    assert t6.loc["Peg grid moved (/9)", "TACIT-contact"] == "7, —, —" and t6.loc["Peg grid moved (/9)", "TACIT"] == \
+        "9, —, —"
+    by_seed = pd.read_csv(tmp_path / "rep" / "table6_controls_by_seed.csv", index_col=0)
+    assert by_seed.loc["Ball reached, seed 1", "TACIT-contact"].startswith("29/30 (")
+    assert by_seed.loc["Peg grid inserted, seed 1", "TACIT"].startswith("5/9 (")
+    # ball's trials feed Table VI alone: Table II, the stage, failure and approach tables show no ball count
+    t2 = pd.read_csv(tmp_path / "rep" / "table2_reach_success.csv", index_col=0)
+    assert (t2[["Ball reach", "Ball success"]] == "—").all().all() and t2.loc["TACIT", "Peg grid reach"] == "9/9"
+    for name in ("table_stages_ball", "table_failures_ball", "table_approach"):
+        tab = pd.read_csv(tmp_path / "rep" / f"{name}.csv", index_col=0)
+        ball = tab[tab.index.str.startswith("ball")] if name == "table_approach" else tab
+        assert (ball.astype(str) == "—").all().all(), name
+    blind = res["markdown"].split("## Object-blind reference")[1].split("\n## ")[0]
+    assert "peg_grid" in blind and "ball" not in blind  # the reference notes too stay the benchmark tasks'
+    assert sources.set_index(["task", "policy"]).loc[("ball", "tacit_contact"), "used"]
+    assert len(pd.read_csv(tmp_path / "rep" / "trial_summary.csv")) == 48  # every trial read, Table VI's included

@@ -26,6 +26,7 @@ MEASURE_LABELS = {("ball", "success"): "placed", ("peg", "success"): "inserted",
                   ("cube", "stage_cube1_lift_or_stack"): "lift 1 or stack", ("cube", "stage_cube1_stack"): "stack 1",
                   ("cube", "stage_cube2_lift_or_stack"): "lift 2 or stack",
                   # ball and peg stages (sim.stages.BALL_STAGES, PEG_STAGES), handover's and peg_grid's
+                  ("peg_grid", "success"): "inserted",  # the paper's simulated peg (Table VI's "Peg inserted")
                   "stage_touched": "touched", "stage_grasped": "grasped", "stage_lifted": "lifted",
                   "stage_over_basket": "over the basket", "stage_released_inside": "released inside",
                   "stage_placed": "placed", "stage_moved": "moved", "stage_above_hole": "above the hole",
@@ -54,6 +55,20 @@ class ReportConfig:
                                                                  ("peg_grid", ("moved", "success")),
                                                                  ("ball", ("reach", "success")))
     default_measures: tuple[str, ...] = ("reach", "success")
+    # Table VI's tasks (its rows, and those of Table VI by seed), in this order; None: the report's tasks, as every
+    # other table (``tasks`` then any present). The study's report (``benchmark/report``) names the study's
+    # (``assets.study.CONTROL_TASKS``: ball and peg_grid) so that its one Table VI is the paper's
+    control_tasks: tuple[str, ...] | None = None
+    # tasks whose trials the report was given for Table VI alone: every other table, figure and note leaves them
+    # out (the benchmark report reads ball's store for its Table VI; its Table II and the rest stay the benchmark's)
+    control_only_tasks: tuple[str, ...] = ()
+    # the action-frame table (report.frames, one per task): the frames side by side, the paper's first (the values
+    # of policies.config.ACTION_FRAMES, PolicyConfig.action_frame), and per task its measures: reached, then
+    # lifted (ball) or moved (peg, peg_grid), then placed / inserted (the trial's success)
+    frames: tuple[str, ...] = ("absolute", "relative")
+    frame_measures: tuple[tuple[str, tuple[str, ...]], ...] = (("ball", ("reach", "stage_lifted", "success")),
+                                                               ("peg", ("reach", "moved", "success")),
+                                                               ("peg_grid", ("reach", "moved", "success")))
     heldout_measures: tuple[str, ...] = ("reach", "moved", "success")
     # the simulation benchmark (§IV "Simulation", Tables IV and V): its tasks in the paper's row order, the
     # evaluation seeds whose success rates Table IV averages, and the held-out stage metrics of Table V

@@ -18,7 +18,7 @@ from tacit_pipeline.evaluation.report.config import (
     _measure_label,
     _task_name,
 )
-from tacit_pipeline.evaluation.report.views import _blind, _cell, _measures, _split, _tasks
+from tacit_pipeline.evaluation.report.views import _blind, _cell, _control_tasks, _measures, _split, _tasks
 
 
 def table_reach_success(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
@@ -69,10 +69,11 @@ def table_slopes(slopes: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd
 
 def table_controls(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
     """Table VI (paper §V-C): counts per training seed ordered ``seeds`` ("a, b, c"), rows
-    task measures "(/n)", columns the control policies; a missing seed is "—"."""
+    task measures "(/n)" of Table VI's tasks (``cfg.control_tasks``, else the report's tasks), columns the control
+    policies; a missing seed is "—"."""
     s = _split(summary, cfg.primary_split, cfg)
     rows, index = [], []
-    for task in _tasks(s, cfg):
+    for task in _control_tasks(s, cfg):
         for m in _measures(task, cfg):
             cells = {p: [_cell(s, task, p, seed, m) for seed in cfg.seeds] for p in cfg.control_policies}
             ns = [c[1] for cs in cells.values() for c in cs if c is not None]

@@ -35,7 +35,7 @@ from tacit_pipeline.evaluation.report.paper_tables import (
 )
 from tacit_pipeline.evaluation.report.sources import SHADOW_MARK, mark_shadowed, sources_notes, table_sources
 from tacit_pipeline.evaluation.report.stage_tables import table_controls_by_seed, table_failures, table_stages
-from tacit_pipeline.evaluation.report.views import _split, _summary, _tasks
+from tacit_pipeline.evaluation.report.views import _split, _summary, _tasks, _without
 from tacit_pipeline.evaluation.slopes import approach_rows, tracking_slopes
 
 
@@ -91,8 +91,10 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []
-    summary = _summary(trials_df if summaries is None else None, cfg) if summaries is None or summaries.empty \
+    full = _summary(trials_df if summaries is None else None, cfg) if summaries is None or summaries.empty \
         else summaries
+    # trials given for Table VI alone (``cfg.control_only_tasks``): every other table, figure and note leaves them out
+    summary, trials_df = _without(full, cfg.control_only_tasks), _without(trials_df, cfg.control_only_tasks)
     has_log = trials_df is not None and not trials_df.empty
     has_trials = not summary.empty
     # Table III and the offsets figure: the paper's closest approach only (``slopes.approach_rows``)
@@ -123,9 +125,9 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         ("table3_slopes", "Table III: tracking slopes β with 95 % bootstrap intervals over placements",
          table_slopes(slopes, cfg)),
         ("table6_controls", "Table VI: three-seed controls, counts ordered by training seed "
-         + "/".join(map(str, cfg.seeds)), table_controls(summary, cfg)),
+         + "/".join(map(str, cfg.seeds)), table_controls(full, cfg)),
         ("table6_controls_by_seed", f"Table VI by training seed ({stats.replace('baseline', 'control')})",
-         table_controls_by_seed(summary, cfg)),
+         table_controls_by_seed(full, cfg)),
         ("table_heldout", "Held-out interaction (in-hull placements)", table_heldout(summary, cfg)),
         ("table4_sim_success", "Table IV: simulation task success across evaluation seeds "
          + "/".join(map(str, cfg.eval_seeds)) + " (mean ± SD of the per-seed rates; pooled counts)",
@@ -144,11 +146,11 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         tables.append(("table_learning_curves", "Learning curves: one training run per policy, snapshots evaluated "
                        "closed loop", table_learning_curves(curves)))
     md = ["# TACIT: closed-loop results from our runs", ""]
-    notices = ([notice] if notice else []) + smoke_test_notices(summary, cfg)
+    notices = ([notice] if notice else []) + smoke_test_notices(full, cfg)
     for n in notices:
         md += [f"> {n}", ""]
-    if has_trials:
-        n_trials = len(summary)
+    if not full.empty:
+        n_trials = len(full)
         md += [f"{n_trials} trials; primary seed {cfg.primary_seed}; '{MISSING}' marks a policy, seed or task not run.",
                ""]
     else:
@@ -202,7 +204,8 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
             if not approach.empty and (approach["task"] == task).any():
                 figs.append((f"fig_offsets_{task}.png", f"{task}: palm offsets at closest approach",
                              plot_closest_offsets(approach, task, cfg)))
-        files.append(atomic_write_bytes(out / "trial_summary.csv", summary.to_csv(index=False).encode()))
+    if not full.empty:  # every trial the report reads, Table VI's alone included
+        files.append(atomic_write_bytes(out / "trial_summary.csv", full.to_csv(index=False).encode()))
     if coverage is not None and len(coverage_frame(coverage)):
         figs.append(("fig_coverage.png", "label coverage", plot_coverage(coverage)))
     if curves is not None and not curves.empty:

@@ -11,7 +11,7 @@ from tacit_pipeline.common.tasks import task_scene
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation.failures import FAILURE_CATEGORIES
 from tacit_pipeline.evaluation.report.config import MEASURE_LABELS, MISSING, ReportConfig, _label, _measure_label
-from tacit_pipeline.evaluation.report.views import _blind, _cell, _measures, _split, _tasks
+from tacit_pipeline.evaluation.report.views import _blind, _cell, _control_tasks, _measures, _split
 from tacit_pipeline.evaluation.statistics import fisher_exact_p, wilson_interval
 from tacit_pipeline.sim.stages import STAGE_CHAINS, SUCCESS_STAGES, TASK_STAGES
 
@@ -127,13 +127,14 @@ def table_failures(summary: pd.DataFrame, task: str, cfg: ReportConfig = ReportC
 def table_controls_by_seed(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
     """Table VI by training seed (paper §V-C, with intervals): per task measure and seed (rows), each control
     policy's count with its Wilson 95 % interval, and the two-sided Fisher exact p of the reference policy
-    (TACIT) against each other control at that seed; "—" where a policy or seed was not run."""
+    (TACIT) against each other control at that seed; "—" where a policy or seed was not run. The tasks are Table
+    VI's (``cfg.control_tasks``, else the report's)."""
     s = _split(summary, cfg.primary_split, cfg)
     others = [p for p in cfg.control_policies if p != cfg.reference_policy]
     cols = [_label(p) for p in cfg.control_policies] + [f"p, {_label(cfg.reference_policy)} vs. {_label(b)}"
                                                         for b in others]
     rows, index = [], []
-    for task in _tasks(s, cfg):
+    for task in _control_tasks(s, cfg):
         for m in _measures(task, cfg):
             for seed in cfg.seeds:
                 counts = {p: _cell(s, task, p, seed, m) if not s.empty else None for p in cfg.control_policies}

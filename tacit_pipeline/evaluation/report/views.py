@@ -14,6 +14,18 @@ def _tasks(df: pd.DataFrame, cfg: ReportConfig) -> list[str]:
     return list(cfg.tasks) + [t for t in present if t not in cfg.tasks]
 
 
+def _control_tasks(df: pd.DataFrame, cfg: ReportConfig) -> list[str]:
+    """Table VI's rows (paper §V-C): ``cfg.control_tasks`` where named, else the report's tasks (``_tasks``)."""
+    return list(cfg.control_tasks) if cfg.control_tasks is not None else _tasks(df, cfg)
+
+
+def _without(df: pd.DataFrame | None, tasks) -> pd.DataFrame | None:
+    """``df`` less the rows of ``tasks`` (``ReportConfig.control_only_tasks``: trials given for Table VI alone)."""
+    if df is None or df.empty or not tasks or "task" not in df.columns:
+        return df
+    return df[~df["task"].isin(list(tasks))]
+
+
 def _split(s: pd.DataFrame, name: str, cfg: ReportConfig) -> pd.DataFrame:
     if s.empty:
         return s
