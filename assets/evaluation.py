@@ -134,8 +134,10 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
         write_parquet_atomic(logs, out)
         example_to_npz(example, out.with_suffix(".attention.npz"))
         summary = ev.summarise_trials(logs.drop(columns=[ts.RUN_ID_COLUMN]))
+        # the attention table's kept frames, stored beside the summary so that a report elsewhere computes it
+        attention = ev.attention_frame_errors(logs) if all(c in logs for c in ev.ATTENTION_COLUMNS) else None
         stored = ts.write_summary(settings.reports_dir, summary, task=task, policy=policy, seed=seed, split=split,
-                                  design=design, settings=record_settings, run_id=run_id,
+                                  design=design, settings=record_settings, run_id=run_id, attention=attention,
                                   provenance=capture_provenance(exclude=(settings.reports_dir, settings.root)))
         context.log.info(f"{task}/{policy}/seed{seed} {split}: per-trial summary stored in {stored}")
         slopes = tracking_slopes(summary) if split == "primary" else pd.DataFrame()
@@ -163,17 +165,30 @@ def read_rollout_logs(settings: TacitSettings, tasks) -> dict[str, pd.DataFrame]
     return {str(f): pd.read_parquet(f) for f in files}
 
 
-def report_inputs(settings: TacitSettings, tasks) -> tuple[pd.DataFrame | None, pd.DataFrame, pd.DataFrame, int]:
+@dataclasses.dataclass(frozen=True)
+class ReportInputs:
+    """What a report renders from (``report_inputs``)."""
+
+    logs: pd.DataFrame | None  # the per-step rows of the chosen runs that exist here
+    summaries: pd.DataFrame  # the chosen per-trial summaries, one per cell (trial_store.select_sources)
+    sources: pd.DataFrame  # one row per summary found
+    n_files: int  # local per-step logs read
+    attention: ts.StoredAttention  # the attention frames the chosen summaries stored
+
+
+def report_inputs(settings: TacitSettings, tasks) -> ReportInputs:
     """What a report renders from: every stored per-trial summary of ``tasks`` (``reports_dir/<task>/trials``)
     plus this machine's per-step logs whose run has none, one per cell (``trial_store.select_sources``);
-    the per-step rows of the chosen runs that exist here; the sources; the number of local logs."""
+    the per-step rows of the chosen runs that exist here; the sources; the number of local logs; the
+    attention frames the chosen summaries stored."""
     local = read_rollout_logs(settings, tasks)
     entries = ts.read_store(settings.reports_dir, tasks)
     entries += ts.unstored_logs(local, entries)
     cfg = train_config(settings, 0)
     summaries, sources = ts.select_sources(entries, budget=cfg.total_steps, step_option=settings.step_option(),
                                            action_frame=cfg.policy.action_frame)
-    return ts.selected_logs(local, summaries), summaries, sources, len(local)
+    return ReportInputs(ts.selected_logs(local, summaries), summaries, sources, len(local),
+                        ts.selected_attention(entries, summaries))
 
 
 def report_metadata(res: dict, n_files: int, path: Path, sources: pd.DataFrame | None = None) -> dict:
@@ -208,7 +223,8 @@ def report_asset(task: str) -> dg.AssetsDefinition:
                           "logs that have none), with a Sources table; missing cells show as —.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         base = settings.layout().rollouts_dir(task, settings.run_profile)
-        logs, summaries, sources, n_files = report_inputs(settings, tasks)
+        inputs = report_inputs(settings, tasks)
+        logs, summaries, sources, n_files = inputs.logs, inputs.summaries, inputs.sources, inputs.n_files
         context.log.info(f"{task}: report over {int(sources['used'].sum()) if len(sources) else 0} per-trial "
                          f"summaries ({len(sources)} found) and {n_files} local rollout logs")
         coverage = {t: label_coverage(read_labels_store(labels_path(settings, t)), coverage_config(settings, t))
@@ -220,7 +236,7 @@ def report_asset(task: str) -> dg.AssetsDefinition:
                 break
         out_dir = Path(settings.reports_dir) / task
         res = render_report(logs, coverage, out_dir, attention_example=example, curves=read_curves(settings, task),
-                            summaries=summaries, sources=sources)
+                            summaries=summaries, sources=sources, attention=inputs.attention)
         return dg.MaterializeResult(metadata=report_metadata(res, n_files, out_dir / "report.md", sources))
 
     return _asset
@@ -260,13 +276,15 @@ def benchmark_report_asset(tasks: tuple[str, ...], control_tasks: tuple[str, ...
                           "reports_dir/<task>/trials, with the rollout design and a Sources table; missing cells "
                           "show as —.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
-        logs, summaries, sources, n_files = report_inputs(settings, read)
+        inputs = report_inputs(settings, read)
+        logs, summaries, sources, n_files = inputs.logs, inputs.summaries, inputs.sources, inputs.n_files
         context.log.info(f"benchmark: report over {int(sources['used'].sum()) if len(sources) else 0} per-trial "
                          f"summaries ({len(sources)} found) and {n_files} local rollout logs of {', '.join(read)}")
         coverage = {t: label_coverage(read_labels_store(labels_path(settings, t)), coverage_config(settings, t))
                     for t in tasks if labels_path(settings, t).exists()} or None
         out_dir = Path(settings.reports_dir) / BENCHMARK_GROUP
-        res = render_report(logs, coverage, out_dir, config=rc, summaries=summaries, sources=sources)
+        res = render_report(logs, coverage, out_dir, config=rc, summaries=summaries, sources=sources,
+                            attention=inputs.attention)
         return dg.MaterializeResult(metadata=report_metadata(res, n_files, out_dir / "report.md", sources))
 
     return _asset

@@ -14,7 +14,12 @@ import pytest
 from tacit_pipeline.common import atomic
 from tacit_pipeline.common.provenance import ProvenanceConfig, capture_provenance, code_state, cpu_info
 from tacit_pipeline.evaluation import trial_store as ts
-from tacit_pipeline.evaluation.metrics import EvalConfig, summarise_trials
+from tacit_pipeline.evaluation.metrics import (
+    ATTENTION_FRAME_FIELDS,
+    EvalConfig,
+    attention_frame_errors,
+    summarise_trials,
+)
 from tacit_pipeline.evaluation.report.config import ReportConfig
 from tacit_pipeline.evaluation.report.paper_tables import table_reach_success
 from tacit_pipeline.evaluation.report.render import render_report
@@ -374,3 +379,113 @@ def test_the_study_report_renders_one_table_vi_over_ball_and_peg_grid(tmp_path):
     assert "peg_grid" in blind and "ball" not in blind  # the reference notes too stay the benchmark tasks'
     assert sources.set_index(["task", "policy"]).loc[("ball", "tacit_contact"), "used"]
     assert len(pd.read_csv(tmp_path / "rep" / "trial_summary.csv")) == 48  # every trial read, Table VI's included
+
+
+def _attention_log() -> pd.DataFrame:
+    rows = block("ball", "tacit", 1, 10, 10, 4) + block("ball", "a2_5_attention_unsupervised", 2, 5, 5, 1)
+    rows += block("ball", "a2_vt_fusion", 1, 5, 2, 0)  # no attention outputs: an empty attention.csv
+    log = pd.DataFrame(rows)
+    # a trial whose attention stops early and whose first touch comes at 4 s: fewer kept frames than the others
+    t0 = (log.policy == "tacit") & (log.trial == 0)
+    log.loc[t0 & (log.time >= 4), "tactile_active"] = True
+    log.loc[t0 & (log.time == 2), ["attn_centroid_x", "attn_peak_x"]] = np.nan
+    log.loc[t0 & (log.time == 1), "attn_centroid_z"] = 0.5  # an outlier frame the median must see exactly once
+    return log
+
+
+def _store_with_attention(reports, log) -> None:
+    for (task, split, policy, seed), g in log.groupby(["task", "split", "policy", "seed"]):
+        ts.write_summary(reports, summarise_trials(g), task=task, policy=policy, seed=int(seed), split=split,
+                         design=DESIGN, settings=SETTINGS, provenance=PROV, attention=attention_frame_errors(g))
+
+
+def test_attention_frames_round_trip_in_the_same_entry(tmp_path):
+    log = _attention_log()
+    g = log[log.policy == "tacit"]
+    frames = attention_frame_errors(g)
+    assert len(frames) == 10 * 10 - 6 - 1  # t = 0..9 s, trial 0 touched at 4 s and one frame without attention
+    entry = ts.write_summary(tmp_path, summarise_trials(g), task="ball", policy="tacit", seed=1, split="primary",
+                             design=DESIGN, settings=SETTINGS, provenance=PROV, attention=frames)
+    assert sorted(p.name for p in entry.iterdir()) == ["attention.csv", "run.json", "trials.csv"]
+    assert json.loads((entry / "run.json").read_text())["attention"] == {"file": "attention.csv", "frames": 93}
+    [back] = ts.read_store(tmp_path, ["ball"])
+    pd.testing.assert_frame_equal(back.attention, frames[list(ATTENTION_FRAME_FIELDS)])
+    assert str(back.attention["trial"].dtype) == "int64"
+    with pytest.raises(ValueError, match="attention field 'trial': expected a trial of the summary, got 99"):
+        ts.write_summary(tmp_path, summarise_trials(g), task="ball", policy="tacit", seed=1, split="primary",
+                         design=DESIGN, settings=SETTINGS, provenance=PROV, attention=frames.assign(trial=99))
+    with pytest.raises(ValueError, match="attention field 'policy': expected 'tacit' in every row"):
+        ts.write_summary(tmp_path, summarise_trials(g), task="ball", policy="tacit", seed=1, split="primary",
+                         design=DESIGN, settings=SETTINGS, provenance=PROV, attention=frames.assign(policy="x"))
+
+
+def test_the_attention_table_from_stored_frames_equals_the_one_from_logs(tmp_path):
+    log = _attention_log()
+    _store_with_attention(tmp_path / "reports", log)
+    old = log[log.policy == "tacit"].assign(policy="tacit_contact")  # stored before attention.csv
+    ts.write_summary(tmp_path / "reports", summarise_trials(old), task="ball", policy="tacit_contact", seed=1,
+                     split="primary", design=DESIGN, settings=SETTINGS, provenance=PROV)
+    entries = ts.read_store(tmp_path / "reports", ["ball"])
+    summaries, sources = ts.select_sources(entries)
+    stored = ts.selected_attention(entries, summaries)
+    assert stored.unstored == (("ball", "primary", "tacit_contact", 1),)
+    from_logs = render_report(log, None, tmp_path / "a", CFG)
+    from_store = render_report(None, None, tmp_path / "b", CFG, summaries=summaries, sources=sources,
+                               attention=stored)
+    a = pd.read_csv(tmp_path / "a" / "table_attention.csv", index_col=0)
+    b = pd.read_csv(tmp_path / "b" / "table_attention.csv", index_col=0)
+    pd.testing.assert_frame_equal(a, b)  # TACIT-contact: no log there, no frames stored here
+    assert b.loc["ball TACIT seed 1", "Frames"] == "93" and b.loc["ball A2.5 seed 2", "Frames"] == "50"
+    assert b.loc["ball TACIT seed 1", "Centroid error (mm)"] == "20.0"  # the outlier frame is one of 93
+    assert (b.loc["ball TACIT-contact seed 1"].astype(str) == "—").all()
+    [note] = [x for x in from_store["markdown"].splitlines() if x.startswith("Not in this table")]
+    assert "ball primary TACIT-contact seed 1" in note and "were not stored" in note and "TACIT seed" not in \
+        note.replace("TACIT-contact", "")
+    assert "Not in this table" not in from_logs["markdown"]
+    # with the log of a cell here, the log feeds it (and the stored frames of the others fill the rest)
+    mixed = render_report(log[log.policy == "tacit"], None, tmp_path / "c", CFG, summaries=summaries,
+                          sources=sources, attention=stored)
+    c = pd.read_csv(tmp_path / "c" / "table_attention.csv", index_col=0)
+    pd.testing.assert_frame_equal(c, b)
+    assert "Not in this table" in mixed["markdown"]
+
+
+@pytest.mark.parametrize("edit, file, field, expected", [
+    (lambda e: (e / "attention.csv").write_text((e / "attention.csv").read_text().replace("\n0,", "\n0x,", 1)),
+     "attention.csv", "trial", r"expected an integer \(row 1\), got '0x'"),
+    (lambda e: (e / "attention.csv").write_text(_cell_edit((e / "attention.csv").read_text(), 2, "-0.01")),
+     "attention.csv", "centroid_err", r"expected a finite distance >= 0 \(row 1\), got '-0.01'"),
+    (lambda e: (e / "attention.csv").write_text(_cell_edit((e / "attention.csv").read_text(), 3, "")),
+     "attention.csv", "peak_err", r"expected a finite distance >= 0 \(row 1\), got ''"),
+    (lambda e: (e / "attention.csv").write_text(_cell_edit((e / "attention.csv").read_text(), 0, "7")),
+     "attention.csv", "trial", r"expected a trial of trials.csv \(row 1\), got '7'"),
+    (lambda e: (e / "attention.csv").unlink(), "attention.csv", "file", "expected attention.csv"),
+    (lambda e: _edit_json(e, lambda r: r.pop("attention")), "run.json", "attention",
+     "expected a record of the attention.csv"),
+    (lambda e: _edit_json(e, lambda r: r["attention"].update(frames=3)), "attention.csv", "frames",
+     r"expected 3 rows \(run.json\), got 63"),
+    (lambda e: (e / "attention.csv").write_text((e / "attention.csv").read_text().replace("peak_err", "peak", 1)),
+     "attention.csv", "columns", "expected exactly trial, time, centroid_err, peak_err"),
+])
+def test_a_malformed_attention_file_is_one_line_naming_file_field_and_expectation(tmp_path, edit, file, field,
+                                                                                   expected):
+    log = _attention_log()
+    g = log[(log.policy == "tacit") & (log.trial < 7)]  # trials 0..6: trial 7 is not one of this entry
+    entry = ts.write_summary(tmp_path, summarise_trials(g), task="ball", policy="tacit", seed=1, split="primary",
+                             design=DESIGN, settings=SETTINGS, provenance=PROV, attention=attention_frame_errors(g))
+    edit(entry)
+    with pytest.raises(ValueError) as info:
+        ts.read_store(tmp_path, ["ball"])
+    msg = str(info.value)
+    assert "\n" not in msg and msg.startswith(f"trial summary {entry}/{file}: field '{field}': "), msg
+    import re
+    assert re.search(expected, msg), msg
+
+
+def _cell_edit(text: str, column: int, value: str) -> str:
+    """``text`` (a CSV) with the first data row's ``column`` set to ``value``."""
+    lines = text.split("\n")
+    cells = lines[1].split(",")
+    cells[column] = value
+    lines[1] = ",".join(cells)
+    return "\n".join(lines)

@@ -347,27 +347,52 @@ def held_at_end(g: pd.DataFrame) -> bool | None:
     return bool(grasp_frames(heights, g[contacts].to_numpy(dtype=bool), TaskConfig())[-1])
 
 
+ATTENTION_FRAME_FIELDS = ("trial", "time", "centroid_err", "peak_err")  # one kept frame (s, m, m)
+
+
+def attention_frame_errors(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.DataFrame:
+    """Attention localisation per kept frame (paper §IV-D): every frame of ``attention_frames`` (first
+    ``attention_window`` s, before the first tactile activation) of every trial with attention outputs (NaN rows
+    dropped, as ``attention_error``), one row each: the checkpoint's keys (task, [split], policy, seed), then
+    ``trial``, ``time`` (s, as logged), ``centroid_err`` and ``peak_err`` (m). What ``attention_error_summary``
+    pools, and what a stored trial summary keeps of the per-step log (``trial_store``'s ``attention.csv``)."""
+    _check_columns(df, REQUIRED + ATTENTION_COLUMNS)
+    tk, gk = trial_keys(df), group_keys(df)
+    parts = []
+    for key, g in df.sort_values(tk + ["step"]).groupby(tk, sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        t, active = g["time"].to_numpy(dtype=np.float64), g["tactile_active"].to_numpy(dtype=bool)
+        c, p = _xyz(g, "attn_centroid"), _xyz(g, "attn_peak")
+        ce, pe = attention_error(t, _xyz(g, "obj"), c, p, active, config)
+        if not ce.size:
+            continue
+        keep = attention_frames(t, active, config) & np.isfinite(c).all(axis=1) & np.isfinite(p).all(axis=1)
+        parts.append(pd.DataFrame({**dict(zip(tk, key)), "time": t[keep], "centroid_err": ce,
+                                   "peak_err": pe}))
+    cols = gk + list(ATTENTION_FRAME_FIELDS)
+    return pd.concat(parts, ignore_index=True)[cols] if parts else pd.DataFrame(columns=cols)
+
+
+def attention_summary_from_frames(frames: pd.DataFrame) -> pd.DataFrame:
+    """The framewise medians (paper §V-A) of the kept frames of ``attention_frame_errors`` (from a per-step log or
+    from a stored summary's frames), pooled per checkpoint (task, [split], policy, seed): ``centroid_median,
+    peak_median`` (m), ``n_frames``, ``n_trials`` (trials with at least one kept frame)."""
+    gk = [k for k in ("task", "split", "policy", "seed") if k in frames.columns]
+    rows = []
+    for key, g in (frames.groupby(gk, sort=True) if len(frames) else []):
+        key = key if isinstance(key, tuple) else (key,)
+        rows.append(dict(zip(gk, key), centroid_median=float(np.median(g["centroid_err"].to_numpy(np.float64))),
+                         peak_median=float(np.median(g["peak_err"].to_numpy(np.float64))), n_frames=int(len(g)),
+                         n_trials=int(g["trial"].nunique())))
+    return pd.DataFrame(rows, columns=gk + ["centroid_median", "peak_median", "n_frames", "n_trials"])
+
+
 def attention_error_summary(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.DataFrame:
     """Attention localisation (paper §IV-D/§V-A): framewise medians per checkpoint.
 
-    Pools the kept frames (``attention_error``) of all trials of each (task, [split], policy,
-    seed) and returns ``centroid_median, peak_median`` (m), ``n_frames``, ``n_trials``.
-    Checkpoints without attention outputs (all NaN) are omitted.
+    Pools the kept frames (``attention_frame_errors``) of all trials of each (task, [split], policy,
+    seed) and returns ``centroid_median, peak_median`` (m), ``n_frames``, ``n_trials``
+    (``attention_summary_from_frames``). Checkpoints without attention outputs (all NaN) are omitted.
     """
-    _check_columns(df, REQUIRED + ATTENTION_COLUMNS)
-    tk, gk = trial_keys(df), group_keys(df)
-    pooled: dict[tuple, list] = {}
-    for key, g in df.sort_values(tk + ["step"]).groupby(tk, sort=True):
-        key = key if isinstance(key, tuple) else (key,)
-        ce, pe = attention_error(g["time"].to_numpy(), _xyz(g, "obj"), _xyz(g, "attn_centroid"),
-                                 _xyz(g, "attn_peak"), g["tactile_active"].to_numpy(dtype=bool), config)
-        if ce.size:
-            pooled.setdefault(key[: len(gk)], []).append((ce, pe))
-    rows = []
-    for key, parts in pooled.items():
-        ce = np.concatenate([c for c, _ in parts])
-        pe = np.concatenate([p for _, p in parts])
-        rows.append(dict(zip(gk, key), centroid_median=float(np.median(ce)),
-                         peak_median=float(np.median(pe)), n_frames=int(ce.size), n_trials=len(parts)))
-    cols = gk + ["centroid_median", "peak_median", "n_frames", "n_trials"]
-    return pd.DataFrame(rows, columns=cols)
+    out = attention_summary_from_frames(attention_frame_errors(df, config))
+    return out[group_keys(df) + ["centroid_median", "peak_median", "n_frames", "n_trials"]]

@@ -10,7 +10,12 @@ Every finished closed-loop run of one (task, policy, training seed, split) is st
   and schedule horizon of the checkpoint, digests of its training and observation configs, the
   simulator settings), ``digest`` (of design and settings: the directory name's last part), the
   provenance (``common.provenance``: commit, dirty tree, CPU, torch, date), a ``run_id`` and the
-  kind of every CSV column, so that a read gives back the dtypes that were written.
+  kind of every CSV column, so that a read gives back the dtypes that were written;
+* ``attention.csv`` (optional; ``run.json``'s ``attention`` gives its file and frame count): every frame the
+  attention-localisation table keeps (paper §IV-D, ``metrics.attention_frame_errors``: first 9 s, before the first
+  tactile activation) of the run's trials, ``trial, time, centroid_err, peak_err``, so that the table is computed
+  from the store as from the per-step log (framewise medians over the pooled frames). Entries written before it
+  have none: their attention frames were not stored.
 
 The directory is written aside and renamed into place (``atomic.atomic_dir_write``): a later
 run of the same key and settings replaces it whole, a failed write leaves the earlier one, and a
@@ -39,13 +44,16 @@ import numpy as np
 import pandas as pd
 
 from tacit_pipeline.common.atomic import atomic_dir_write, ensure_dir_store
-from tacit_pipeline.evaluation.metrics import summarise_trials
+from tacit_pipeline.evaluation.metrics import ATTENTION_FRAME_FIELDS, summarise_trials
 
 STORE_FORMAT = "tacit-trial-summary-v1"
 KEY_FIELDS = ("task", "policy", "seed", "split")
 CELL_FIELDS = ("task", "split", "policy", "seed")
 SUMMARY_FILE = "trials.csv"
 RECORD_FILE = "run.json"
+ATTENTION_FILE = "attention.csv"  # optional: the attention table's kept frames (metrics.attention_frame_errors)
+ATTENTION_FIELD = "attention"  # run.json's record of it: {"file": ATTENTION_FILE, "frames": n}
+ATTENTION_KINDS = dict(zip(ATTENTION_FRAME_FIELDS, ("int", "float", "float", "float")))
 RECORD_FIELDS = ("format", "key", "digest", "design", "settings", "provenance", "run_id", "trials", "columns")
 KINDS = ("bool", "boolean", "int", "float", "str")  # boolean: nullable (True, False or empty)
 RUN_ID_COLUMN = "run_id"  # the per-step log's column naming the run whose summary was stored
@@ -117,9 +125,12 @@ def column_kind(series: pd.Series) -> str:
 
 def write_summary(reports_dir: str | os.PathLike, summary: pd.DataFrame, *, task: str, policy: str, seed: int,
                   split: str, design: dict, settings: dict, provenance: dict | None, run_id: str | None = None,
-                  config: StoreConfig = StoreConfig()) -> Path:
+                  attention: pd.DataFrame | None = None, config: StoreConfig = StoreConfig()) -> Path:
     """Store one run's per-trial ``summary`` (``metrics.summarise_trials`` of its log) with what
-    produced it; returns the entry directory. A summary row of another key is refused (one line)."""
+    produced it; returns the entry directory. ``attention`` (``metrics.attention_frame_errors`` of the same log,
+    where it carries the attention columns; zero rows for a policy without attention) is stored beside it as
+    ``attention.csv``, in the same atomic write. A summary or attention row of another key, or an attention
+    frame of a trial the summary lacks, is refused (one line)."""
     key = {"task": str(task), "policy": str(policy), "seed": int(seed), "split": str(split)}
     what = f"trial summary {task}/{policy}/seed{seed}/{split}"
     if summary is None or summary.empty:
@@ -131,20 +142,44 @@ def write_summary(reports_dir: str | os.PathLike, summary: pd.DataFrame, *, task
         elif not (df[name].astype(str) == str(value)).all():
             bad = df.loc[df[name].astype(str) != str(value), name].iloc[0]
             raise ValueError(f"{what}: field '{name}': expected {value!r} in every row, got {bad!r}")
+    frames = None if attention is None else _attention_frames(attention, key, set(df["trial"].astype(int)), what)
     digest = settings_digest(design, settings, config)
     record = {"format": STORE_FORMAT, "key": key, "digest": digest, "design": design, "settings": settings,
               "provenance": provenance, "run_id": run_id or new_run_id(config), "trials": int(len(df)),
               "columns": {str(c): column_kind(df[c]) for c in df.columns}}
+    if frames is not None:
+        record[ATTENTION_FIELD] = {"file": ATTENTION_FILE, "frames": int(len(frames))}
     csv = df.to_csv(index=False).encode()
     js = (json.dumps(record, indent=1, sort_keys=True, default=str) + "\n").encode()
+    att = None if frames is None else frames.to_csv(index=False).encode()
 
     def write(tmp: Path) -> None:
         tmp.mkdir(parents=True)
         (tmp / SUMMARY_FILE).write_bytes(csv)
+        if att is not None:
+            (tmp / ATTENTION_FILE).write_bytes(att)
         (tmp / RECORD_FILE).write_bytes(js)
 
     target = store_dir(reports_dir, task, config) / entry_name(policy, seed, split, digest, config)
     return atomic_dir_write(target, write)
+
+
+def _attention_frames(attention: pd.DataFrame, key: dict, trials: set[int], what: str) -> pd.DataFrame:
+    """The ``ATTENTION_FRAME_FIELDS`` of one run's kept attention frames, checked against its key and trials."""
+    missing = [c for c in ATTENTION_FRAME_FIELDS if c not in attention.columns]
+    if missing:
+        raise ValueError(f"{what}: attention field '{missing[0]}': expected the columns of "
+                         f"metrics.attention_frame_errors ({', '.join(ATTENTION_FRAME_FIELDS)}), got none")
+    for name, value in key.items():
+        if name in attention.columns and not (attention[name].astype(str) == str(value)).all():
+            bad = attention.loc[attention[name].astype(str) != str(value), name].iloc[0]
+            raise ValueError(f"{what}: attention field '{name}': expected {value!r} in every row, got {bad!r}")
+    frames = attention[list(ATTENTION_FRAME_FIELDS)].reset_index(drop=True)
+    frames = frames.astype({c: ("int64" if k == "int" else "float64") for c, k in ATTENTION_KINDS.items()})
+    extra = sorted(set(frames["trial"]) - trials)
+    if extra:
+        raise ValueError(f"{what}: attention field 'trial': expected a trial of the summary, got {extra[0]!r}")
+    return frames
 
 
 # --------------------------------------------------------------------------- reading
@@ -158,6 +193,7 @@ class StoredSummary:
     record: dict
     trials: pd.DataFrame
     local: bool = False  # a per-step log of this machine with no stored summary (``unstored_logs``)
+    attention: pd.DataFrame | None = None  # the kept attention frames (``attention.csv``); None: not stored
 
     @property
     def cell(self) -> tuple:
@@ -260,7 +296,46 @@ def read_summary(entry: str | os.PathLike, label: str | None = None, task: str |
         if f in df.columns and not (df[f].astype(str) == str(rec["key"][f])).all():
             bad = df.loc[df[f].astype(str) != str(rec["key"][f]), f].iloc[0]
             raise _bad(csv_path, f, f"{rec['key'][f]!r} in every row (run.json key)", bad)
-    return StoredSummary(source=label or str(entry), record=rec, trials=df)
+    attention = _read_attention(entry, rec, set(df["trial"].astype(int)) if "trial" in df else set())
+    return StoredSummary(source=label or str(entry), record=rec, trials=df, attention=attention)
+
+
+def _read_attention(entry: Path, rec: dict, trials: set[int]) -> pd.DataFrame | None:
+    """An entry's ``attention.csv`` as run.json records it (None where neither has it); anything malformed (a file
+    without its record or a record without its file, a header, kind, row count or trial that does not match, an
+    error that is not a finite distance >= 0) is a one-line error naming the file, the field and the expectation."""
+    path, rec_path = entry / ATTENTION_FILE, entry / RECORD_FILE
+    meta = rec.get(ATTENTION_FIELD)
+    if meta is None:
+        if path.exists():
+            raise _bad(rec_path, ATTENTION_FIELD, f"a record of the {ATTENTION_FILE} the entry holds", "nothing")
+        return None
+    if not isinstance(meta, dict) or meta.get("file") != ATTENTION_FILE or not isinstance(meta.get("frames"), int) \
+            or isinstance(meta.get("frames"), bool) or meta["frames"] < 0:
+        raise _bad(rec_path, ATTENTION_FIELD, f"an object {{'file': {ATTENTION_FILE!r}, 'frames': n >= 0}}", meta)
+    if not path.is_file():
+        raise _bad(path, "file", f"{ATTENTION_FILE} (run.json records {meta['frames']} attention frames)",
+                   "no such file")
+    try:
+        raw = pd.read_csv(io.BytesIO(path.read_bytes()), dtype=str, keep_default_na=False, na_filter=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise _bad(path, "rows", "a CSV table with a header row", str(exc).splitlines()[0]) from None
+    if list(raw.columns) != list(ATTENTION_FRAME_FIELDS):
+        raise _bad(path, "columns", f"exactly {', '.join(ATTENTION_FRAME_FIELDS)}", ", ".join(map(str, raw.columns)))
+    if len(raw) != meta["frames"]:
+        raise _bad(path, "frames", f"{meta['frames']} rows (run.json)", len(raw))
+    df = pd.DataFrame({c: _parse(raw[c], k, path, c) for c, k in ATTENTION_KINDS.items()})
+    for c in ("time", "centroid_err", "peak_err"):
+        v = df[c].to_numpy(np.float64)
+        bad = ~np.isfinite(v) | ((v < 0) if c != "time" else False)
+        if bad.any():
+            i = int(bad.nonzero()[0][0])
+            raise _bad(path, c, f"a finite {'time' if c == 'time' else 'distance >= 0'} (row {i + 1})", raw[c].iloc[i])
+    extra = ~df["trial"].isin(list(trials))
+    if extra.any():
+        i = int(extra.to_numpy().nonzero()[0][0])
+        raise _bad(path, "trial", f"a trial of {SUMMARY_FILE} (row {i + 1})", raw["trial"].iloc[i])
+    return df
 
 
 def read_store(reports_dir: str | os.PathLike, tasks, config: StoreConfig = StoreConfig()) -> list[StoredSummary]:
@@ -423,6 +498,32 @@ def _source_row(e: StoredSummary, cell: tuple, used: bool, shadowed_by: str, can
                 step_option=step_option_of(e) if st else None, budget_steps=st.get("budget_steps"),
                 schedule_steps=st.get("schedule_steps"), design=e.record.get("design"),
                 digest=e.record.get("digest"), used=used, shadowed_by=shadowed_by, candidates=candidates, lacks="")
+
+
+@dataclass(frozen=True)
+class StoredAttention:
+    """The attention frames the chosen summaries stored (``selected_attention``)."""
+
+    frames: pd.DataFrame  # CELL_FIELDS then ATTENTION_FRAME_FIELDS, every chosen stored summary with attention.csv
+    unstored: tuple[tuple, ...]  # cells whose chosen stored summary has no attention.csv (written before it)
+
+
+def selected_attention(entries: list[StoredSummary], summaries: pd.DataFrame) -> StoredAttention:
+    """The stored attention frames of the summaries ``select_sources`` chose (its ``summaries``' ``source``), one cell
+    each (the no-pooling rule), and the cells whose chosen summary stored none. Local logs are not in either: the
+    report reads their frames from the log."""
+    cols = list(CELL_FIELDS) + list(ATTENTION_FRAME_FIELDS)
+    chosen = set() if summaries is None or summaries.empty else set(summaries[SOURCE_COLUMN].astype(str))
+    frames, unstored = [], []
+    for e in entries:
+        if e.local or e.source not in chosen:
+            continue
+        if e.attention is None:
+            unstored.append(tuple(e.cell))
+        elif len(e.attention):
+            frames.append(e.attention.assign(**dict(zip(CELL_FIELDS, e.cell)))[cols])
+    return StoredAttention(frames=pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=cols),
+                           unstored=tuple(sorted(unstored, key=lambda c: tuple(map(str, c)))))
 
 
 def selected_logs(logs: dict[str, pd.DataFrame], summaries: pd.DataFrame) -> pd.DataFrame | None:

@@ -209,12 +209,17 @@ def table_approach(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) ->
                         columns=["Min fingertip distance (mm)", "Success", "Pre-arrival", "Post-arrival"])
 
 
+def attention_policies(cfg: ReportConfig = ReportConfig()) -> list[str]:
+    """The attention table's policies: the control policies with an attention branch (A2.5, TACIT-contact, TACIT)."""
+    return [p for p in cfg.control_policies if p not in ("a2_vt_fusion", "a1_dp3")]
+
+
 def table_attention(att: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
     """Attention localisation (paper §V-A): framewise median peak / centroid error (mm) per
     task, attention policy and training seed, over frames of the first 9 s before the first
-    tactile activation."""
+    tactile activation; from the per-step logs, or from the frames a stored summary kept (``attention.csv``), alike."""
     s = _split(att, cfg.primary_split, cfg)
-    att_policies = [p for p in cfg.control_policies if p not in ("a2_vt_fusion", "a1_dp3")]
+    att_policies = attention_policies(cfg)
     rows, index = [], []
     for task in _tasks(s, cfg):
         for p in att_policies:

@@ -18,12 +18,14 @@ import pandas as pd
 from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.common.figures import figure_png, plot_attention_overlay
 from tacit_pipeline.evaluation import metrics as ev
+from tacit_pipeline.evaluation import trial_store as ts
 from tacit_pipeline.evaluation.report.blind import blind_notes
 from tacit_pipeline.evaluation.report.config import MISSING, ReportConfig, _label
 from tacit_pipeline.evaluation.report.coverage import coverage_frame, plot_coverage, table_coverage
 from tacit_pipeline.evaluation.report.figures import plot_closest_offsets, plot_distance_over_time
 from tacit_pipeline.evaluation.report.learning_curves import plot_learning_curves, table_learning_curves
 from tacit_pipeline.evaluation.report.paper_tables import (
+    attention_policies,
     sim_design_lines,
     table_approach,
     table_attention,
@@ -37,6 +39,7 @@ from tacit_pipeline.evaluation.report.sources import SHADOW_MARK, mark_shadowed,
 from tacit_pipeline.evaluation.report.stage_tables import table_controls_by_seed, table_failures, table_stages
 from tacit_pipeline.evaluation.report.views import _split, _summary, _tasks, _without
 from tacit_pipeline.evaluation.slopes import approach_rows, tracking_slopes
+from tacit_pipeline.evaluation.trial_store import ATTENTION_FILE, StoredAttention
 
 
 def markdown_table(df: pd.DataFrame) -> str:
@@ -55,6 +58,31 @@ def markdown_table(df: pd.DataFrame) -> str:
 
 def _save_fig(fig, path: Path, dpi: int) -> Path:
     return atomic_write_bytes(path, figure_png(fig, dpi=dpi))
+
+
+def _stored_attention(att: pd.DataFrame, log: pd.DataFrame | None, attention: StoredAttention | None,
+                      cfg: ReportConfig) -> tuple[pd.DataFrame, list[tuple]]:
+    """The attention table's input (paper §V-A): ``att`` (from the per-step logs here) and, for every cell without a
+    log here, the framewise medians of the frames its chosen summary stored; and the attention-policy cells of the
+    primary split whose summary stored none and whose log is not here (named under the table)."""
+    if attention is None:
+        return att, []
+    keys = list(ts.CELL_FIELDS)
+    logged = set() if log is None or log.empty else {
+        (str(t), str(sp), str(p), int(sd)) for t, sp, p, sd in
+        log.assign(split=log["split"] if "split" in log else cfg.primary_split)[keys].drop_duplicates()
+        .itertuples(index=False)}
+    frames = _without(attention.frames, cfg.control_only_tasks)
+    cell = [(str(t), str(sp), str(p), int(sd)) for t, sp, p, sd in frames[keys].itertuples(index=False)]
+    frames = frames[[c not in logged for c in cell]]
+    if len(frames):
+        if "split" not in att.columns:
+            att = att.assign(split=cfg.primary_split)
+        att = pd.concat([att, ev.attention_summary_from_frames(frames)], ignore_index=True)
+    shown = set(attention_policies(cfg))
+    gone = [c for c in attention.unstored if (c[0], c[1], c[2], int(c[3])) not in logged and c[2] in shown
+            and c[1] == cfg.primary_split and c[0] not in cfg.control_only_tasks]
+    return att, gone
 
 
 def smoke_test_notices(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> list[str]:
@@ -79,14 +107,18 @@ def smoke_test_notices(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()
 def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | os.PathLike = "reports",
                   config: ReportConfig | None = None, attention_example: dict | None = None,
                   curves: pd.DataFrame | None = None, notice: str | None = None,
-                  summaries: pd.DataFrame | None = None, sources: pd.DataFrame | None = None) -> dict:
+                  summaries: pd.DataFrame | None = None, sources: pd.DataFrame | None = None,
+                  attention: StoredAttention | None = None) -> dict:
     """Render every table and figure into ``out_dir`` (Markdown ``report.md``, one CSV per
     table, PNG figures) and return ``{"markdown": str, "files": [str]}``. ``curves`` adds the
     learning-curve table and figure; ``notice`` is printed under the title (e.g. a smoke-test label).
     ``summaries`` (per-trial rows, ``trial_store.select_sources``) replaces summarising
     ``trials_df``, which then feeds only what needs per-step logs (the distance figure, the
     attention table); ``sources`` (its second result) adds the Sources table and marks the cells
-    that other summaries would also feed."""
+    that other summaries would also feed. ``attention`` (``trial_store.selected_attention``: the kept attention
+    frames the chosen summaries stored) feeds the attention table for every cell without a per-step log here,
+    computed as from the log (``metrics.attention_summary_from_frames``); a cell whose summary stored none is named
+    under the table."""
     cfg = config or ReportConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -104,6 +136,7 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
     att = ev.attention_error_summary(trials_df, cfg.eval) if has_log and all(
         c in trials_df for c in ev.ATTENTION_COLUMNS) else pd.DataFrame(
         columns=["task", "policy", "seed", "centroid_median", "peak_median", "n_frames", "n_trials"])
+    att, att_gone = _stored_attention(att, trials_df if has_log else None, attention, cfg)
 
     tasks = _tasks(summary, cfg)
     heldout = _split(summary, cfg.heldout_split, cfg)
@@ -162,7 +195,8 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
             if has_log and "split" in trials_df else []
         md += [f"Every table reads the per-trial summaries listed under Sources ({n_src}: one per cell, never "
                f"pooled; {SHADOW_MARK} marks a cell for which summaries of other settings exist). The distance-over-"
-               "time figures and the attention table need per-step logs, which exist on this machine for: "
+               "time figures need per-step logs; the attention table reads them where they exist, else the attention "
+               f"frames a summary stored ({ATTENTION_FILE}). Per-step logs exist on this machine for: "
                + ("; ".join(logged) if logged else "none") + ".", ""]
     notes = blind_notes(summary, slopes, cfg)
     if notes:  # per metric, whether a policy blind to the object already passes it (report.blind)
@@ -184,6 +218,12 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
                 + ". Their stored summaries hold the closest approach of an earlier rule (against the moving object, "
                 "not the located start o_j) and their per-step logs are not on this machine; a rollout run again "
                 "fills them.", ""]
+        if name == "table_attention" and att_gone:
+            md += [f"Not in this table ({MISSING}): " + "; ".join(
+                f"{t} {sp} {_label(p)} seed {int(sd)}" for t, sp, p, sd in att_gone)
+                + ". Their stored summaries were written before a summary stored its attention frames "
+                f"({ATTENTION_FILE}), so their frames were not stored, and their per-step logs are not on this "
+                "machine; a rollout run again fills them.", ""]
         if name == "table4_sim_success":
             design = sim_design_lines(summary, cfg)
             md += (["Design of these runs:", ""] + [f"- {line}" for line in design] + [""] if design else
