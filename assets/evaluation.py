@@ -22,6 +22,7 @@ from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation import trial_store as ts
 from tacit_pipeline.evaluation.demo_start import DemoStartConfig, plot_demo_start
 from tacit_pipeline.evaluation.report.config import ReportConfig
+from tacit_pipeline.evaluation.report.frames import FrameInputs
 from tacit_pipeline.evaluation.report.render import render_report
 from tacit_pipeline.evaluation.rollout import RolloutConfig, write_parquet_atomic
 from tacit_pipeline.evaluation.slopes import tracking_slopes
@@ -174,21 +175,38 @@ class ReportInputs:
     sources: pd.DataFrame  # one row per summary found
     n_files: int  # local per-step logs read
     attention: ts.StoredAttention  # the attention frames the chosen summaries stored
+    frames: FrameInputs  # the whole store and the study's preferences, for the action-frame tables
 
 
 def report_inputs(settings: TacitSettings, tasks) -> ReportInputs:
     """What a report renders from: every stored per-trial summary of ``tasks`` (``reports_dir/<task>/trials``)
     plus this machine's per-step logs whose run has none, one per cell (``trial_store.select_sources``);
     the per-step rows of the chosen runs that exist here; the sources; the number of local logs; the
-    attention frames the chosen summaries stored."""
+    attention frames the chosen summaries stored; and the action-frame tables' inputs (``frame_inputs``)."""
     local = read_rollout_logs(settings, tasks)
-    entries = ts.read_store(settings.reports_dir, tasks)
-    entries += ts.unstored_logs(local, entries)
+    stored = ts.read_store(settings.reports_dir, tasks)
+    entries = stored + ts.unstored_logs(local, stored)
     cfg = train_config(settings, 0)
     summaries, sources = ts.select_sources(entries, budget=cfg.total_steps, step_option=settings.step_option(),
                                            action_frame=cfg.policy.action_frame)
     return ReportInputs(ts.selected_logs(local, summaries), summaries, sources, len(local),
-                        ts.selected_attention(entries, summaries))
+                        ts.selected_attention(entries, summaries), frame_inputs(settings, stored))
+
+
+def frame_inputs(settings: TacitSettings, entries: list) -> FrameInputs:
+    """The action-frame tables' inputs (``report.frames``): every stored summary ``entries``, whatever the report's
+    own frame, budget and step filters, and the study's preferences among a cell's summaries: per action frame
+    the budget the study trains under that frame, and its training step (``study.study_settings`` of these settings
+    with no budget nor step option set)."""
+    from policies.step_options import AUTO
+
+    from .study import study_settings
+
+    budgets = {f: train_config(study_settings(settings.model_copy(update={
+        "action_frame": f, "train_max_steps": 0, "train_step_option": AUTO})), 0).total_steps
+        for f in ReportConfig().frames}
+    step = study_settings(settings.model_copy(update={"train_max_steps": 0, "train_step_option": AUTO})).step_option()
+    return FrameInputs(entries=list(entries), budgets=budgets, step_option=step)
 
 
 def report_metadata(res: dict, n_files: int, path: Path, sources: pd.DataFrame | None = None) -> dict:
@@ -236,7 +254,8 @@ def report_asset(task: str) -> dg.AssetsDefinition:
                 break
         out_dir = Path(settings.reports_dir) / task
         res = render_report(logs, coverage, out_dir, attention_example=example, curves=read_curves(settings, task),
-                            summaries=summaries, sources=sources, attention=inputs.attention)
+                            summaries=summaries, sources=sources, attention=inputs.attention,
+                            action_frames=inputs.frames)
         return dg.MaterializeResult(metadata=report_metadata(res, n_files, out_dir / "report.md", sources))
 
     return _asset
@@ -284,7 +303,7 @@ def benchmark_report_asset(tasks: tuple[str, ...], control_tasks: tuple[str, ...
                     for t in tasks if labels_path(settings, t).exists()} or None
         out_dir = Path(settings.reports_dir) / BENCHMARK_GROUP
         res = render_report(logs, coverage, out_dir, config=rc, summaries=summaries, sources=sources,
-                            attention=inputs.attention)
+                            attention=inputs.attention, action_frames=inputs.frames)
         return dg.MaterializeResult(metadata=report_metadata(res, n_files, out_dir / "report.md", sources))
 
     return _asset

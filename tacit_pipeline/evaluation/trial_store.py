@@ -375,7 +375,7 @@ def unstored_logs(logs: dict[str, pd.DataFrame], entries: list[StoredSummary]) -
     return out
 
 
-def _rank(e: StoredSummary) -> tuple:
+def cell_rank(e: StoredSummary) -> tuple:
     """Sort key of the no-pooling rule: stored before local, most trials, newest, then by name."""
     return (1 if e.local else 0, -int(e.record["trials"]), _neg_date(e.date), e.source)
 
@@ -435,7 +435,7 @@ def select_sources(entries: list[StoredSummary], budget: int | None = None,
     ``action_frame``, only runs of that action frame (``action_frame_of``; others, and records that do not name
     one: ``OTHER_ACTION_FRAME``): a table never pools the paper's absolute-action policies with relative ones. A
     reference run (``is_reference``: not trained, e.g. the object-blind replay) is kept whatever the filters.
-    Among a cell's summaries: ``_rank``. Returns the per-trial
+    Among a cell's summaries: ``cell_rank``. Returns the per-trial
     rows of the chosen summaries (with ``source`` and ``run_id`` columns; a bool column that some
     chosen summary lacks becomes pandas' nullable boolean, missing there) and one row per entry
     describing it (``sources``: where it came from, what produced it, ``used``, ``shadowed_by``)."""
@@ -453,7 +453,7 @@ def select_sources(entries: list[StoredSummary], budget: int | None = None,
         else:
             by_cell.setdefault(tuple(e.cell), []).append(e)
     for cell in sorted(by_cell, key=lambda c: tuple(map(str, c))):
-        ranked = sorted(by_cell[cell], key=_rank)
+        ranked = sorted(by_cell[cell], key=cell_rank)
         chosen.append(ranked[0])
         for i, e in enumerate(ranked):
             rows.append(_source_row(e, cell, used=i == 0, shadowed_by="" if i == 0 else ranked[0].source,

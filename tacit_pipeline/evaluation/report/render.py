@@ -23,6 +23,7 @@ from tacit_pipeline.evaluation.report.blind import blind_notes
 from tacit_pipeline.evaluation.report.config import MISSING, ReportConfig, _label
 from tacit_pipeline.evaluation.report.coverage import coverage_frame, plot_coverage, table_coverage
 from tacit_pipeline.evaluation.report.figures import plot_closest_offsets, plot_distance_over_time
+from tacit_pipeline.evaluation.report.frames import FrameInputs, frame_notes, table_action_frames
 from tacit_pipeline.evaluation.report.learning_curves import plot_learning_curves, table_learning_curves
 from tacit_pipeline.evaluation.report.paper_tables import (
     attention_policies,
@@ -108,7 +109,7 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
                   config: ReportConfig | None = None, attention_example: dict | None = None,
                   curves: pd.DataFrame | None = None, notice: str | None = None,
                   summaries: pd.DataFrame | None = None, sources: pd.DataFrame | None = None,
-                  attention: StoredAttention | None = None) -> dict:
+                  attention: StoredAttention | None = None, action_frames: FrameInputs | None = None) -> dict:
     """Render every table and figure into ``out_dir`` (Markdown ``report.md``, one CSV per
     table, PNG figures) and return ``{"markdown": str, "files": [str]}``. ``curves`` adds the
     learning-curve table and figure; ``notice`` is printed under the title (e.g. a smoke-test label).
@@ -118,7 +119,9 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
     that other summaries would also feed. ``attention`` (``trial_store.selected_attention``: the kept attention
     frames the chosen summaries stored) feeds the attention table for every cell without a per-step log here,
     computed as from the log (``metrics.attention_summary_from_frames``); a cell whose summary stored none is named
-    under the table."""
+    under the table. ``action_frames`` (every stored summary, whatever the report's filters) adds one action-frame
+    table per task it holds (``report.frames``: the paper's absolute joint targets against state-relative
+    actions)."""
     cfg = config or ReportConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -229,6 +232,18 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
             md += (["Design of these runs:", ""] + [f"- {line}" for line in design] + [""] if design else
                    [f"No simulation-benchmark task was run (design: seeds {', '.join(map(str, cfg.eval_seeds))}, each "
                     "traversing the placement set; the paper's is three sweeps per seed).", ""])
+
+    frame_tasks = [] if action_frames is None else list(dict.fromkeys(
+        str(e.cell[0]) for e in action_frames.entries if not e.local))
+    for task in frame_tasks:  # their cells are chosen by their own rule (report.frames), never marked
+        tab = table_action_frames(action_frames, task, cfg)
+        files.append(atomic_write_bytes(out / f"table_action_frames_{task}.csv", tab.to_csv().encode()))
+        md += [f"## Action frame: the paper's absolute joint targets against state-relative actions ({task}, "
+               f"{cfg.primary_split}, seed {cfg.primary_seed}; {stats.split(';')[0]}; two-sided Fisher exact p "
+               "between the frames)", "", markdown_table(tab), "",
+               "Each cell is one stored summary of its frame, never pooled: of several, the one trained for the "
+               "study's budget of that frame, then the newest of the most trials (docs/results-store.md). Shown:", ""]
+        md += [f"- {n}" for n in frame_notes(action_frames, task, cfg)] + [""]
 
     if sources is not None:
         tab = table_sources(sources)
