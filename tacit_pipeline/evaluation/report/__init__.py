@@ -37,6 +37,7 @@ One idea per module:
 * ``learning_curves``: the learning-curve table and figure.
 * ``figures``: Fig. 4, distance over time and the offsets at closest approach.
 * ``sources``: the Sources table, its notes and the shadow marks (the no-pooling rule).
+* ``frames``: the action-frame tables (the paper's absolute joint targets against relative actions, per policy).
 * ``render``: ``render_report`` (which tables, in which order, written where), ``markdown_table`` and the
   smoke-test rule (``smoke_test_notices``).
 

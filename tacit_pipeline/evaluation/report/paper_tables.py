@@ -214,14 +214,16 @@ def attention_policies(cfg: ReportConfig = ReportConfig()) -> list[str]:
     return [p for p in cfg.control_policies if p not in ("a2_vt_fusion", "a1_dp3")]
 
 
-def table_attention(att: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
+def table_attention(att: pd.DataFrame, cfg: ReportConfig = ReportConfig(),
+                    tasks: list[str] | None = None) -> pd.DataFrame:
     """Attention localisation (paper §V-A): framewise median peak / centroid error (mm) per
     task, attention policy and training seed, over frames of the first 9 s before the first
-    tactile activation; from the per-step logs, or from the frames a stored summary kept (``attention.csv``), alike."""
+    tactile activation; from the per-step logs, or from the frames a stored summary kept (``attention.csv``), alike.
+    ``tasks``: the rows' tasks (the report's, so that a task without frames shows "—"); default those of ``att``."""
     s = _split(att, cfg.primary_split, cfg)
     att_policies = attention_policies(cfg)
     rows, index = [], []
-    for task in _tasks(s, cfg):
+    for task in (tasks if tasks is not None else _tasks(s, cfg)):
         for p in att_policies:
             for seed in cfg.seeds:
                 g = s[(s["task"] == task) & (s["policy"] == p) & (s["seed"] == seed)] if not s.empty else s

@@ -175,7 +175,7 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
          table_approach(summary, cfg)),
         *failure_tables,
         ("table_attention", "Attention localisation before first tactile activation (first 9 s)",
-         table_attention(att, cfg)),
+         table_attention(att, cfg, tasks=list(dict.fromkeys(tasks + _tasks(att, cfg))))),
         ("table_coverage", "Label coverage", table_coverage(coverage)),
     ]
     if curves is not None and not curves.empty:
@@ -242,7 +242,8 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
                f"{cfg.primary_split}, seed {cfg.primary_seed}; {stats.split(';')[0]}; two-sided Fisher exact p "
                "between the frames)", "", markdown_table(tab), "",
                "Each cell is one stored summary of its frame, never pooled: of several, the one trained for the "
-               "study's budget of that frame, then the newest of the most trials (docs/results-store.md). Shown:", ""]
+               "study's budget of that frame, then with the study's training step, then the one with the most trials, "
+               "then the newest (docs/results-store.md). Shown:", ""]
         md += [f"- {n}" for n in frame_notes(action_frames, task, cfg)] + [""]
 
     if sources is not None:
