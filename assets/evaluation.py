@@ -21,6 +21,8 @@ from tacit_pipeline.common.tasks import EVAL_SEEDS, task_names, task_spec
 from tacit_pipeline.evaluation import metrics as ev
 from tacit_pipeline.evaluation import trial_store as ts
 from tacit_pipeline.evaluation.demo_start import DemoStartConfig, plot_demo_start
+from tacit_pipeline.evaluation.report.config import ReportConfig
+from tacit_pipeline.evaluation.report.frames import FrameInputs
 from tacit_pipeline.evaluation.report.render import render_report
 from tacit_pipeline.evaluation.rollout import RolloutConfig, write_parquet_atomic
 from tacit_pipeline.evaluation.slopes import tracking_slopes
@@ -133,8 +135,10 @@ def rollout_asset(task: str, name: str) -> dg.AssetsDefinition:
         write_parquet_atomic(logs, out)
         example_to_npz(example, out.with_suffix(".attention.npz"))
         summary = ev.summarise_trials(logs.drop(columns=[ts.RUN_ID_COLUMN]))
+        # the attention table's kept frames, stored beside the summary so that a report elsewhere computes it
+        attention = ev.attention_frame_errors(logs) if all(c in logs for c in ev.ATTENTION_COLUMNS) else None
         stored = ts.write_summary(settings.reports_dir, summary, task=task, policy=policy, seed=seed, split=split,
-                                  design=design, settings=record_settings, run_id=run_id,
+                                  design=design, settings=record_settings, run_id=run_id, attention=attention,
                                   provenance=capture_provenance(exclude=(settings.reports_dir, settings.root)))
         context.log.info(f"{task}/{policy}/seed{seed} {split}: per-trial summary stored in {stored}")
         slopes = tracking_slopes(summary) if split == "primary" else pd.DataFrame()
@@ -162,17 +166,47 @@ def read_rollout_logs(settings: TacitSettings, tasks) -> dict[str, pd.DataFrame]
     return {str(f): pd.read_parquet(f) for f in files}
 
 
-def report_inputs(settings: TacitSettings, tasks) -> tuple[pd.DataFrame | None, pd.DataFrame, pd.DataFrame, int]:
+@dataclasses.dataclass(frozen=True)
+class ReportInputs:
+    """What a report renders from (``report_inputs``)."""
+
+    logs: pd.DataFrame | None  # the per-step rows of the chosen runs that exist here
+    summaries: pd.DataFrame  # the chosen per-trial summaries, one per cell (trial_store.select_sources)
+    sources: pd.DataFrame  # one row per summary found
+    n_files: int  # local per-step logs read
+    attention: ts.StoredAttention  # the attention frames the chosen summaries stored
+    frames: FrameInputs  # the whole store and the study's preferences, for the action-frame tables
+
+
+def report_inputs(settings: TacitSettings, tasks) -> ReportInputs:
     """What a report renders from: every stored per-trial summary of ``tasks`` (``reports_dir/<task>/trials``)
     plus this machine's per-step logs whose run has none, one per cell (``trial_store.select_sources``);
-    the per-step rows of the chosen runs that exist here; the sources; the number of local logs."""
+    the per-step rows of the chosen runs that exist here; the sources; the number of local logs; the
+    attention frames the chosen summaries stored; and the action-frame tables' inputs (``frame_inputs``)."""
     local = read_rollout_logs(settings, tasks)
-    entries = ts.read_store(settings.reports_dir, tasks)
-    entries += ts.unstored_logs(local, entries)
+    stored = ts.read_store(settings.reports_dir, tasks)
+    entries = stored + ts.unstored_logs(local, stored)
     cfg = train_config(settings, 0)
     summaries, sources = ts.select_sources(entries, budget=cfg.total_steps, step_option=settings.step_option(),
                                            action_frame=cfg.policy.action_frame)
-    return ts.selected_logs(local, summaries), summaries, sources, len(local)
+    return ReportInputs(ts.selected_logs(local, summaries), summaries, sources, len(local),
+                        ts.selected_attention(entries, summaries), frame_inputs(settings, stored))
+
+
+def frame_inputs(settings: TacitSettings, entries: list) -> FrameInputs:
+    """The action-frame tables' inputs (``report.frames``): every stored summary ``entries``, whatever the report's
+    own frame, budget and step filters, and the study's preferences among a cell's summaries: per action frame
+    the budget the study trains under that frame, and its training step (``study.study_settings`` of these settings
+    with no budget nor step option set)."""
+    from policies.step_options import AUTO
+
+    from .study import study_settings
+
+    budgets = {f: train_config(study_settings(settings.model_copy(update={
+        "action_frame": f, "train_max_steps": 0, "train_step_option": AUTO})), 0).total_steps
+        for f in ReportConfig().frames}
+    step = study_settings(settings.model_copy(update={"train_max_steps": 0, "train_step_option": AUTO})).step_option()
+    return FrameInputs(entries=list(entries), budgets=budgets, step_option=step)
 
 
 def recipe_notice(settings: TacitSettings) -> str:
@@ -219,7 +253,8 @@ def report_asset(task: str) -> dg.AssetsDefinition:
                           "logs that have none), with a Sources table; missing cells show as —.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
         base = settings.layout().rollouts_dir(task, settings.run_profile)
-        logs, summaries, sources, n_files = report_inputs(settings, tasks)
+        inputs = report_inputs(settings, tasks)
+        logs, summaries, sources, n_files = inputs.logs, inputs.summaries, inputs.sources, inputs.n_files
         context.log.info(f"{task}: report over {int(sources['used'].sum()) if len(sources) else 0} per-trial "
                          f"summaries ({len(sources)} found) and {n_files} local rollout logs")
         coverage = {t: label_coverage(read_labels_store(labels_path(settings, t)), coverage_config(settings, t))
@@ -231,7 +266,8 @@ def report_asset(task: str) -> dg.AssetsDefinition:
                 break
         out_dir = Path(settings.reports_dir) / task
         res = render_report(logs, coverage, out_dir, attention_example=example, curves=read_curves(settings, task),
-                            summaries=summaries, sources=sources, notice=recipe_notice(settings))
+                            summaries=summaries, sources=sources, attention=inputs.attention,
+                            action_frames=inputs.frames, notice=recipe_notice(settings))
         return dg.MaterializeResult(metadata=report_metadata(res, n_files, out_dir / "report.md", sources))
 
     return _asset
@@ -240,27 +276,46 @@ def report_asset(task: str) -> dg.AssetsDefinition:
 BENCHMARK_GROUP = "benchmark"
 
 
-def benchmark_report_asset(tasks: tuple[str, ...]) -> dg.AssetsDefinition:
+def benchmark_report_config(tasks: tuple[str, ...], control_tasks: tuple[str, ...]) -> ReportConfig:
+    """The study's report config (paper Tables IV, V and VI): Table VI over ``control_tasks`` (the study's,
+    ``assets.study.CONTROL_TASKS``: ball and peg_grid) in the paper's row order (``ReportConfig.control_measures``:
+    peg before ball), and a control task that is not a benchmark task (ball) read for Table VI alone
+    (``control_only_tasks``), so that Table II, the stage tables and the rest stay the benchmark tasks'."""
+    order = [t for t, _ in ReportConfig().control_measures]
+    ordered = sorted(control_tasks, key=lambda t: (order.index(t) if t in order else len(order),
+                                                   control_tasks.index(t)))
+    return ReportConfig(control_tasks=tuple(ordered), control_only_tasks=tuple(t for t in ordered if t not in tasks))
+
+
+def benchmark_report_asset(tasks: tuple[str, ...], control_tasks: tuple[str, ...] = ()) -> dg.AssetsDefinition:
     """One report over every simulation-benchmark task: Table IV with a row per task and Table V with each
-    task's stage metrics, from whichever rollouts exist ('—' for the rest), and the design each run used."""
+    task's stage metrics, from whichever rollouts exist ('—' for the rest), and the design each run used; and the
+    study's Table VI over ``control_tasks`` (the primary rollouts of those that are not benchmark tasks, e.g.
+    ball's, feed Table VI alone: ``benchmark_report_config``)."""
+    rc = benchmark_report_config(tasks, control_tasks)
+    read = tuple(dict.fromkeys(tasks + rc.control_only_tasks))
+
     @dg.asset(key=[BENCHMARK_GROUP, "report"], group_name=BENCHMARK_GROUP, kinds={"markdown"},
               deps=[dg.AssetKey([t, n]) for t in tasks for n in (*SPLITS, *BLIND_SPLITS)]
+              + [dg.AssetKey([t, "rollouts"]) for t in rc.control_only_tasks]
               + [dg.AssetKey([t, "label_coverage"]) for t in tasks],
               description="The simulation benchmark (§IV 'Simulation'): Table IV (success per evaluation seed "
                           f"{', '.join(map(str, EVAL_SEEDS))}, mean ± SD and pooled counts) and Table V (held-out "
-                          f"stage metrics, TACIT minus each baseline in pp) over {', '.join(tasks)}, from every "
+                          f"stage metrics, TACIT minus each baseline in pp) over {', '.join(tasks)}, Table VI over "
+                          f"{', '.join(rc.control_tasks or ())}, from every "
                           "per-trial summary stored under "
                           "reports_dir/<task>/trials, with the rollout design and a Sources table; missing cells "
                           "show as —.")
     def _asset(context: dg.AssetExecutionContext, settings: TacitSettings) -> dg.MaterializeResult:
-        logs, summaries, sources, n_files = report_inputs(settings, tasks)
+        inputs = report_inputs(settings, read)
+        logs, summaries, sources, n_files = inputs.logs, inputs.summaries, inputs.sources, inputs.n_files
         context.log.info(f"benchmark: report over {int(sources['used'].sum()) if len(sources) else 0} per-trial "
-                         f"summaries ({len(sources)} found) and {n_files} local rollout logs of {', '.join(tasks)}")
+                         f"summaries ({len(sources)} found) and {n_files} local rollout logs of {', '.join(read)}")
         coverage = {t: label_coverage(read_labels_store(labels_path(settings, t)), coverage_config(settings, t))
                     for t in tasks if labels_path(settings, t).exists()} or None
         out_dir = Path(settings.reports_dir) / BENCHMARK_GROUP
-        res = render_report(logs, coverage, out_dir, summaries=summaries, sources=sources,
-                            notice=recipe_notice(settings))
+        res = render_report(logs, coverage, out_dir, config=rc, summaries=summaries, sources=sources,
+                            attention=inputs.attention, action_frames=inputs.frames, notice=recipe_notice(settings))
         return dg.MaterializeResult(metadata=report_metadata(res, n_files, out_dir / "report.md", sources))
 
     return _asset

@@ -122,7 +122,7 @@ def test_a_registered_task_is_a_group_of_the_definitions(toys):
     graph = defs.resolve_asset_graph()
     keys = {"/".join(k.path) for k in graph.get_all_asset_keys()}
     per_task = {k.split("/", 1)[1] for k in keys if k.startswith("ball/")}
-    assert len(per_task) == 12
+    assert len(per_task) == 14  # with the object-blind reference's two rollout assets
     for task in ("toy_ball", "toy_grid"):
         assert {f"{task}/{a}" for a in per_task} <= keys
         assert f"{task}_new_recorded_episodes" in {s.name for s in defs.sensors}

@@ -18,7 +18,7 @@ from tacit_pipeline.evaluation.report.config import (
     _measure_label,
     _task_name,
 )
-from tacit_pipeline.evaluation.report.views import _blind, _cell, _measures, _split, _tasks
+from tacit_pipeline.evaluation.report.views import _blind, _cell, _control_tasks, _measures, _split, _tasks
 
 
 def table_reach_success(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
@@ -69,10 +69,11 @@ def table_slopes(slopes: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd
 
 def table_controls(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
     """Table VI (paper §V-C): counts per training seed ordered ``seeds`` ("a, b, c"), rows
-    task measures "(/n)", columns the control policies; a missing seed is "—"."""
+    task measures "(/n)" of Table VI's tasks (``cfg.control_tasks``, else the report's tasks), columns the control
+    policies; a missing seed is "—"."""
     s = _split(summary, cfg.primary_split, cfg)
     rows, index = [], []
-    for task in _tasks(s, cfg):
+    for task in _control_tasks(s, cfg):
         for m in _measures(task, cfg):
             cells = {p: [_cell(s, task, p, seed, m) for seed in cfg.seeds] for p in cfg.control_policies}
             ns = [c[1] for cs in cells.values() for c in cs if c is not None]
@@ -208,14 +209,21 @@ def table_approach(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) ->
                         columns=["Min fingertip distance (mm)", "Success", "Pre-arrival", "Post-arrival"])
 
 
-def table_attention(att: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> pd.DataFrame:
+def attention_policies(cfg: ReportConfig = ReportConfig()) -> list[str]:
+    """The attention table's policies: the control policies with an attention branch (A2.5, TACIT-contact, TACIT)."""
+    return [p for p in cfg.control_policies if p not in ("a2_vt_fusion", "a1_dp3")]
+
+
+def table_attention(att: pd.DataFrame, cfg: ReportConfig = ReportConfig(),
+                    tasks: list[str] | None = None) -> pd.DataFrame:
     """Attention localisation (paper §V-A): framewise median peak / centroid error (mm) per
     task, attention policy and training seed, over frames of the first 9 s before the first
-    tactile activation."""
+    tactile activation; from the per-step logs, or from the frames a stored summary kept (``attention.csv``), alike.
+    ``tasks``: the rows' tasks (the report's, so that a task without frames shows "—"); default those of ``att``."""
     s = _split(att, cfg.primary_split, cfg)
-    att_policies = [p for p in cfg.control_policies if p not in ("a2_vt_fusion", "a1_dp3")]
+    att_policies = attention_policies(cfg)
     rows, index = [], []
-    for task in _tasks(s, cfg):
+    for task in (tasks if tasks is not None else _tasks(s, cfg)):
         for p in att_policies:
             for seed in cfg.seeds:
                 g = s[(s["task"] == task) & (s["policy"] == p) & (s["seed"] == seed)] if not s.empty else s

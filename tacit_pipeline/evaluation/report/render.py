@@ -18,12 +18,15 @@ import pandas as pd
 from tacit_pipeline.common.atomic import atomic_write_bytes
 from tacit_pipeline.common.figures import figure_png, plot_attention_overlay
 from tacit_pipeline.evaluation import metrics as ev
+from tacit_pipeline.evaluation import trial_store as ts
 from tacit_pipeline.evaluation.report.blind import blind_notes
 from tacit_pipeline.evaluation.report.config import MISSING, ReportConfig, _label
 from tacit_pipeline.evaluation.report.coverage import coverage_frame, plot_coverage, table_coverage
 from tacit_pipeline.evaluation.report.figures import plot_closest_offsets, plot_distance_over_time
+from tacit_pipeline.evaluation.report.frames import FrameInputs, frame_notes, table_action_frames
 from tacit_pipeline.evaluation.report.learning_curves import plot_learning_curves, table_learning_curves
 from tacit_pipeline.evaluation.report.paper_tables import (
+    attention_policies,
     sim_design_lines,
     table_approach,
     table_attention,
@@ -35,8 +38,9 @@ from tacit_pipeline.evaluation.report.paper_tables import (
 )
 from tacit_pipeline.evaluation.report.sources import SHADOW_MARK, mark_shadowed, sources_notes, table_sources
 from tacit_pipeline.evaluation.report.stage_tables import table_controls_by_seed, table_failures, table_stages
-from tacit_pipeline.evaluation.report.views import _split, _summary, _tasks
+from tacit_pipeline.evaluation.report.views import _split, _summary, _tasks, _without
 from tacit_pipeline.evaluation.slopes import approach_rows, tracking_slopes
+from tacit_pipeline.evaluation.trial_store import ATTENTION_FILE, StoredAttention
 
 
 def markdown_table(df: pd.DataFrame) -> str:
@@ -55,6 +59,31 @@ def markdown_table(df: pd.DataFrame) -> str:
 
 def _save_fig(fig, path: Path, dpi: int) -> Path:
     return atomic_write_bytes(path, figure_png(fig, dpi=dpi))
+
+
+def _stored_attention(att: pd.DataFrame, log: pd.DataFrame | None, attention: StoredAttention | None,
+                      cfg: ReportConfig) -> tuple[pd.DataFrame, list[tuple]]:
+    """The attention table's input (paper §V-A): ``att`` (from the per-step logs here) and, for every cell without a
+    log here, the framewise medians of the frames its chosen summary stored; and the attention-policy cells of the
+    primary split whose summary stored none and whose log is not here (named under the table)."""
+    if attention is None:
+        return att, []
+    keys = list(ts.CELL_FIELDS)
+    logged = set() if log is None or log.empty else {
+        (str(t), str(sp), str(p), int(sd)) for t, sp, p, sd in
+        log.assign(split=log["split"] if "split" in log else cfg.primary_split)[keys].drop_duplicates()
+        .itertuples(index=False)}
+    frames = _without(attention.frames, cfg.control_only_tasks)
+    cell = [(str(t), str(sp), str(p), int(sd)) for t, sp, p, sd in frames[keys].itertuples(index=False)]
+    frames = frames[[c not in logged for c in cell]]
+    if len(frames):
+        if "split" not in att.columns:
+            att = att.assign(split=cfg.primary_split)
+        att = pd.concat([att, ev.attention_summary_from_frames(frames)], ignore_index=True)
+    shown = set(attention_policies(cfg))
+    gone = [c for c in attention.unstored if (c[0], c[1], c[2], int(c[3])) not in logged and c[2] in shown
+            and c[1] == cfg.primary_split and c[0] not in cfg.control_only_tasks]
+    return att, gone
 
 
 def smoke_test_notices(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()) -> list[str]:
@@ -79,20 +108,28 @@ def smoke_test_notices(summary: pd.DataFrame, cfg: ReportConfig = ReportConfig()
 def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | os.PathLike = "reports",
                   config: ReportConfig | None = None, attention_example: dict | None = None,
                   curves: pd.DataFrame | None = None, notice: str | None = None,
-                  summaries: pd.DataFrame | None = None, sources: pd.DataFrame | None = None) -> dict:
+                  summaries: pd.DataFrame | None = None, sources: pd.DataFrame | None = None,
+                  attention: StoredAttention | None = None, action_frames: FrameInputs | None = None) -> dict:
     """Render every table and figure into ``out_dir`` (Markdown ``report.md``, one CSV per
     table, PNG figures) and return ``{"markdown": str, "files": [str]}``. ``curves`` adds the
     learning-curve table and figure; ``notice`` is printed under the title (e.g. a smoke-test label).
     ``summaries`` (per-trial rows, ``trial_store.select_sources``) replaces summarising
     ``trials_df``, which then feeds only what needs per-step logs (the distance figure, the
     attention table); ``sources`` (its second result) adds the Sources table and marks the cells
-    that other summaries would also feed."""
+    that other summaries would also feed. ``attention`` (``trial_store.selected_attention``: the kept attention
+    frames the chosen summaries stored) feeds the attention table for every cell without a per-step log here,
+    computed as from the log (``metrics.attention_summary_from_frames``); a cell whose summary stored none is named
+    under the table. ``action_frames`` (every stored summary, whatever the report's filters) adds one action-frame
+    table per task it holds (``report.frames``: the paper's absolute joint targets against state-relative
+    actions)."""
     cfg = config or ReportConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []
-    summary = _summary(trials_df if summaries is None else None, cfg) if summaries is None or summaries.empty \
+    full = _summary(trials_df if summaries is None else None, cfg) if summaries is None or summaries.empty \
         else summaries
+    # trials given for Table VI alone (``cfg.control_only_tasks``): every other table, figure and note leaves them out
+    summary, trials_df = _without(full, cfg.control_only_tasks), _without(trials_df, cfg.control_only_tasks)
     has_log = trials_df is not None and not trials_df.empty
     has_trials = not summary.empty
     # Table III and the offsets figure: the paper's closest approach only (``slopes.approach_rows``)
@@ -102,6 +139,7 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
     att = ev.attention_error_summary(trials_df, cfg.eval) if has_log and all(
         c in trials_df for c in ev.ATTENTION_COLUMNS) else pd.DataFrame(
         columns=["task", "policy", "seed", "centroid_median", "peak_median", "n_frames", "n_trials"])
+    att, att_gone = _stored_attention(att, trials_df if has_log else None, attention, cfg)
 
     tasks = _tasks(summary, cfg)
     heldout = _split(summary, cfg.heldout_split, cfg)
@@ -123,9 +161,9 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
         ("table3_slopes", "Table III: tracking slopes β with 95 % bootstrap intervals over placements",
          table_slopes(slopes, cfg)),
         ("table6_controls", "Table VI: three-seed controls, counts ordered by training seed "
-         + "/".join(map(str, cfg.seeds)), table_controls(summary, cfg)),
+         + "/".join(map(str, cfg.seeds)), table_controls(full, cfg)),
         ("table6_controls_by_seed", f"Table VI by training seed ({stats.replace('baseline', 'control')})",
-         table_controls_by_seed(summary, cfg)),
+         table_controls_by_seed(full, cfg)),
         ("table_heldout", "Held-out interaction (in-hull placements)", table_heldout(summary, cfg)),
         ("table4_sim_success", "Table IV: simulation task success across evaluation seeds "
          + "/".join(map(str, cfg.eval_seeds)) + " (mean ± SD of the per-seed rates; pooled counts)",
@@ -137,18 +175,18 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
          table_approach(summary, cfg)),
         *failure_tables,
         ("table_attention", "Attention localisation before first tactile activation (first 9 s)",
-         table_attention(att, cfg)),
+         table_attention(att, cfg, tasks=list(dict.fromkeys(tasks + _tasks(att, cfg))))),
         ("table_coverage", "Label coverage", table_coverage(coverage)),
     ]
     if curves is not None and not curves.empty:
         tables.append(("table_learning_curves", "Learning curves: one training run per policy, snapshots evaluated "
                        "closed loop", table_learning_curves(curves)))
     md = ["# TACIT: closed-loop results from our runs", ""]
-    notices = ([notice] if notice else []) + smoke_test_notices(summary, cfg)
+    notices = ([notice] if notice else []) + smoke_test_notices(full, cfg)
     for n in notices:
         md += [f"> {n}", ""]
-    if has_trials:
-        n_trials = len(summary)
+    if not full.empty:
+        n_trials = len(full)
         md += [f"{n_trials} trials; primary seed {cfg.primary_seed}; '{MISSING}' marks a policy, seed or task not run.",
                ""]
     else:
@@ -160,7 +198,8 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
             if has_log and "split" in trials_df else []
         md += [f"Every table reads the per-trial summaries listed under Sources ({n_src}: one per cell, never "
                f"pooled; {SHADOW_MARK} marks a cell for which summaries of other settings exist). The distance-over-"
-               "time figures and the attention table need per-step logs, which exist on this machine for: "
+               "time figures need per-step logs; the attention table reads them where they exist, else the attention "
+               f"frames a summary stored ({ATTENTION_FILE}). Per-step logs exist on this machine for: "
                + ("; ".join(logged) if logged else "none") + ".", ""]
     notes = blind_notes(summary, slopes, cfg)
     if notes:  # per metric, whether a policy blind to the object already passes it (report.blind)
@@ -182,11 +221,30 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
                 + ". Their stored summaries hold the closest approach of an earlier rule (against the moving object, "
                 "not the located start o_j) and their per-step logs are not on this machine; a rollout run again "
                 "fills them.", ""]
+        if name == "table_attention" and att_gone:
+            md += [f"Not in this table ({MISSING}): " + "; ".join(
+                f"{t} {sp} {_label(p)} seed {int(sd)}" for t, sp, p, sd in att_gone)
+                + ". Their stored summaries were written before a summary stored its attention frames "
+                f"({ATTENTION_FILE}), so their frames were not stored, and their per-step logs are not on this "
+                "machine; a rollout run again fills them.", ""]
         if name == "table4_sim_success":
             design = sim_design_lines(summary, cfg)
             md += (["Design of these runs:", ""] + [f"- {line}" for line in design] + [""] if design else
                    [f"No simulation-benchmark task was run (design: seeds {', '.join(map(str, cfg.eval_seeds))}, each "
                     "traversing the placement set; the paper's is three sweeps per seed).", ""])
+
+    frame_tasks = [] if action_frames is None else list(dict.fromkeys(
+        str(e.cell[0]) for e in action_frames.entries if not e.local))
+    for task in frame_tasks:  # their cells are chosen by their own rule (report.frames), never marked
+        tab = table_action_frames(action_frames, task, cfg)
+        files.append(atomic_write_bytes(out / f"table_action_frames_{task}.csv", tab.to_csv().encode()))
+        md += [f"## Action frame: the paper's absolute joint targets against state-relative actions ({task}, "
+               f"{cfg.primary_split}, seed {cfg.primary_seed}; {stats.split(';')[0]}; two-sided Fisher exact p "
+               "between the frames)", "", markdown_table(tab), "",
+               "Each cell is one stored summary of its frame, never pooled: of several, the one trained for the "
+               "study's budget of that frame, then with the study's training step, then the one with the most trials, "
+               "then the newest (docs/results-store.md). Shown:", ""]
+        md += [f"- {n}" for n in frame_notes(action_frames, task, cfg)] + [""]
 
     if sources is not None:
         tab = table_sources(sources)
@@ -202,7 +260,8 @@ def render_report(trials_df: pd.DataFrame | None, coverage=None, out_dir: str | 
             if not approach.empty and (approach["task"] == task).any():
                 figs.append((f"fig_offsets_{task}.png", f"{task}: palm offsets at closest approach",
                              plot_closest_offsets(approach, task, cfg)))
-        files.append(atomic_write_bytes(out / "trial_summary.csv", summary.to_csv(index=False).encode()))
+    if not full.empty:  # every trial the report reads, Table VI's alone included
+        files.append(atomic_write_bytes(out / "trial_summary.csv", full.to_csv(index=False).encode()))
     if coverage is not None and len(coverage_frame(coverage)):
         figs.append(("fig_coverage.png", "label coverage", plot_coverage(coverage)))
     if curves is not None and not curves.empty:
