@@ -95,9 +95,12 @@ class TacitSettings(dg.ConfigurableResource):
     demo_start_horizon_s: float = float(os.environ.get("TACIT_DEMO_START_HORIZON_S", "0"))  # 0: the demo's length
     # start-pose variation of simulated resets (demonstrations and evaluation alike), SimConfig.start_arm_jitter
     start_arm_jitter: float = float(os.environ.get("TACIT_START_JITTER", "0"))
-    # learning curves: budgets of one training run, and the declared (smaller) trial design per snapshot
-    curve_budgets: list[int] = [int(b) for b in os.environ.get("TACIT_CURVE_BUDGETS", "1000,2000,4000").split(",")]
-    curve_sessions: int = int(os.environ.get("TACIT_CURVE_SESSIONS", "1"))  # evaluation sessions (the task's seeds)
+    # learning curves: budgets of one training run, and the declared (smaller) trial design per snapshot; the
+    # defaults are the budget curve's (docs/results.md "The budget question under the paper's action frame"):
+    # snapshots at 2k, 4k, 8k and 16k steps of one 16,000-step cosine, 20 trials each (5 x 2 x 2 evaluation seeds)
+    curve_budgets: list[int] = [int(b) for b in
+                                os.environ.get("TACIT_CURVE_BUDGETS", "2000,4000,8000,16000").split(",")]
+    curve_sessions: int = int(os.environ.get("TACIT_CURVE_SESSIONS", "2"))  # evaluation sessions (the task's seeds)
     curve_trials_per_placement: int = int(os.environ.get("TACIT_CURVE_TRIALS", "2"))
     curve_val_episodes: int = int(os.environ.get("TACIT_CURVE_VAL_EPISODES", "0"))  # demos held out of the curve run
     # evaluate only the snapshots the curve's run has written so far (it may still be training in another process)
