@@ -55,9 +55,9 @@ SENSOR_INTERVAL_S = 30  # how often the sensor lists a recorded directory
 
 def observation_config(settings: TacitSettings, task: str) -> ObservationConfig:
     """Label-chain config of ``task`` in this run (θ_on: the settings' override, else the task's default;
-    an explicit crop from settings; everything else the SPEC's defaults; crop None: each episode's workspace
-    box; A1's camera-only cloud: the policy config's points for the task's arms, 1,500 or, for the two-arm
-    handover, 2,400)."""
+    an explicit crop from settings; everything else the documented defaults (docs/method.md); crop None: each
+    episode's workspace box; A1's camera-only cloud: the policy config's points for the task's arms, 1,500 or,
+    for the two-arm handover, 2,400)."""
     from policies.config import policy_config
 
     cfg = ObservationConfig()

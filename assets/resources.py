@@ -51,7 +51,7 @@ class TacitSettings(dg.ConfigurableResource):
     crop_max: list[float] | None = None
     # θ_on (cells) of the label chain for every task; None: each task's own default
     # (labels.contact.task_event_config, TaskSpec.theta_on: 5 for ball/peg and recorded data, 20 for the paper's
-    # simulation tasks; SPEC §3)
+    # simulation tasks; docs/method.md)
     theta_on: float | None = None
     train_max_steps: int = int(os.environ.get("TACIT_TRAIN_MAX_STEPS", "0"))  # 0: the profile's budget
     # the LR schedule's horizon in steps, every run alike (policies.config.with_budget); 0: the profile's, stretched

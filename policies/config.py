@@ -4,7 +4,7 @@
 ``TrainConfig`` holds the optimiser, budget, EMA and checkpointing, and nests the
 ``PolicyConfig`` of its profile. Two profiles exist: ``paper`` (DP3's UNet widths and the
 paper's 3000 x 500 budget) and ``cpu`` (a narrower UNet and a budget of minutes on a laptop).
-Values marked "paper" are the paper's (SPEC §4); the others are DP3's defaults or ours.
+Values marked "paper" are the paper's (docs/method.md); the others are DP3's defaults or ours.
 """
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ class PolicyConfig:
 
     name: str = "tacit"
     arms: int = 1
-    # --- inputs (paper §IV-C, SPEC §4) ---
+    # --- inputs (paper §IV-C, docs/method.md) ---
     joints_per_arm: int = 23  # paper: 7 arm joints + 16 LEAP hand joints
     n_camera: int = CloudConfig.n_camera  # paper: camera points of A2 / TACIT (shared by both hands): 600
     n_tactile_per_arm: int = len(SENSED) * TAXEL_GRID[0] * TAXEL_GRID[1]  # paper: 3 sensed tips x 300 taxels: 900

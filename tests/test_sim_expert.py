@@ -1,4 +1,4 @@
-"""Scripted expert demonstrations (Paper §IV-A tasks, §IV-B scripted experts, SPEC §2-3)."""
+"""Scripted expert demonstrations (Paper §IV-A tasks, §IV-B scripted experts, docs/data-format.md, docs/method.md)."""
 from __future__ import annotations
 
 from dataclasses import replace

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Protocol:
-    """The paper's shared protocol values (SPEC §3, paper §III-A, §IV-D)."""
+    """The paper's shared protocol values (docs/method.md, paper §III-A, §IV-D)."""
 
     active_depth: float = 0.0085  # m; a taxel is active when its gel depth is strictly below this (§III-A, §IV-D)
     horizon_s: float = 30.0  # s; policy-execution horizon of a trial and cap of a demonstration (§IV-D)

@@ -1,4 +1,5 @@
-"""Closed-loop diagnostics of the paper (§IV-D, Evaluation Protocol and Metrics; SPEC §5): the per-trial metrics.
+"""Closed-loop diagnostics of the paper (§IV-D, Evaluation Protocol and Metrics; docs/evaluation.md): the per-trial
+metrics.
 
 Pure functions over arrays, plus thin wrappers over trial-log DataFrames (one row per
 step, schema in ``docs/INTERFACES.md``). All positions are metres in the robot base

@@ -2,7 +2,7 @@
 
 The RGB-D depth image is unprojected with the camera intrinsics and transformed with the
 calibrated camera extrinsic (camera-to-base, OpenCV axes; ``camera_points``). The cropped cloud is
-voxelised into the label-generation cloud Q_t (denser than the policy cloud, SPEC §3); the policy's
+voxelised into the label-generation cloud Q_t (denser than the policy cloud, docs/method.md); the policy's
 camera points (600, A2/TACIT) and DP3 points (1500, A1) are farthest-point samples drawn from Q_t
 (``downsample``), so every policy point is also a point of Q_t.
 
@@ -32,7 +32,7 @@ ROOM_MAX = (1.5, 1.0, 1.5)
 
 @dataclass(frozen=True)
 class CloudConfig:
-    """Camera-cloud parameters (SPEC §2-4)."""
+    """Camera-cloud parameters (docs/data-format.md, docs/method.md)."""
 
     # workspace box, world (m); None: the episode's own (attributes workspace_min / workspace_max, which the
     # simulator's task writes), else ROOM_MIN / ROOM_MAX. Resolved by ``with_workspace`` before any cloud is built.

@@ -22,7 +22,7 @@ from tacit_pipeline.common.tasks import is_task, task_spec
 
 @dataclass(frozen=True)
 class ContactConfig:
-    """Active-cell definition (SPEC §3: 8.5 mm; the simulated gel rests at 9.0 mm)."""
+    """Active-cell definition (docs/method.md: 8.5 mm; the simulated gel rests at 9.0 mm)."""
 
     active_depth: float = PROTOCOL.active_depth  # m; a taxel is active when its gel depth is strictly below this
     onset_frames: int = 8  # first valid frames of an event used for m(e)
@@ -31,7 +31,7 @@ class ContactConfig:
 
 @dataclass(frozen=True)
 class EventConfig:
-    """Event-detection rules (paper §III-A, Eq. 1; SPEC §3)."""
+    """Event-detection rules (paper §III-A, Eq. 1; docs/method.md)."""
 
     theta_on: float = 5  # cells: 5 robot-like data; the paper's simulation tasks take 20 (task_event_config)
     theta_off: float | None = None  # None means theta_on / 2

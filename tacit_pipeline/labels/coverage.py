@@ -17,7 +17,7 @@ from tacit_pipeline.labels.targets import LabelConfig
 
 @dataclass(frozen=True)
 class CoverageConfig:
-    eta: float = LabelConfig.eta  # peak threshold of the "aligned peak below η" count (SPEC §3)
+    eta: float = LabelConfig.eta  # peak threshold of the "aligned peak below η" count (docs/method.md)
 
 
 COLUMNS = (

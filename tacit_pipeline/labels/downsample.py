@@ -1,4 +1,4 @@
-"""Downsampling of the camera cloud (paper §III-A; SPEC §3): the voxel filter that makes the label
+"""Downsampling of the camera cloud (paper §III-A; docs/method.md): the voxel filter that makes the label
 cloud Q_t and the farthest-point sample of the policy points drawn from it.
 
 Determinism: the voxel grid is anchored at the world origin, voxels are emitted in sorted key

@@ -21,7 +21,7 @@ from tacit_pipeline.labels.contact import ContactEvent
 
 @dataclass(frozen=True)
 class LabelConfig:
-    """Label parameters (SPEC §3)."""
+    """Label parameters (docs/method.md)."""
 
     horizon: int = 120  # L, frames
     min_lead: int = 5  # δ, frames

@@ -1,7 +1,7 @@
 """Tactile taxels in the world frame and the six-channel visuotactile cloud.
 
 Paper §III-A: the calibrated 20 x 15 sensor grid is transformed by the fixed
-sensor-to-fingertip calibration and the recorded fingertip pose. Paper §IV-C / SPEC §4:
+sensor-to-fingertip calibration and the recorded fingertip pose. Paper §IV-C / docs/method.md:
 six channels x, y, z, force, visual_mask, tactile_mask (camera points first).
 """
 from __future__ import annotations
@@ -42,7 +42,7 @@ def tactile_world_points(
 
 def six_channel_cloud(camera_xyz: np.ndarray, tactile_xyz: np.ndarray, tactile_force: np.ndarray) -> np.ndarray:
     """Six-channel cloud (..., Nc + Nt, 6) float32: camera points first (force 0, visual
-    mask 1), then tactile points (their force, tactile mask 1). SPEC §4 channel order.
+    mask 1), then tactile points (their force, tactile mask 1). docs/method.md channel order.
 
     Shapes: camera_xyz (..., Nc, 3), tactile_xyz (..., Nt, 3), tactile_force (..., Nt); the
     leading (batch / time) axes must agree.

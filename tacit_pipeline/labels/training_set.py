@@ -31,14 +31,14 @@ from tacit_pipeline.labels.observation import EpisodeLabels
 
 TRAINING_SET_FORMAT = "tacit-training-set"
 LABELS_FORMAT = "tacit-labels"
-CHUNK_FRAMES = 100  # frames per chunk along time (>= 50, SPEC: zarr v3 is slow with tiny chunks)
+CHUNK_FRAMES = 100  # frames per chunk along time (>= 50: zarr v3 is slow with tiny chunks)
 
 DATA_KEYS = (
     "point_cloud", "dp3_point_cloud", "state", "action",
     "tacit_target", "tacit_mask", "contact_target", "contact_mask",
 )
 # Simulator truth, written only when every episode carries it (source "sim"); read by nothing but the
-# oracle-conditioning diagnostic (policy tacit_oracle). Labels never use it (SPEC §2).
+# oracle-conditioning diagnostic (policy tacit_oracle). Labels never use it (docs/data-format.md).
 TRUTH_KEY = "object_position"
 # EpisodeLabels array fields kept in the label store (events are stored per hand)
 _LABEL_ARRAYS = tuple(

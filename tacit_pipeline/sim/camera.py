@@ -2,7 +2,7 @@
 
 Paper §IV-A (hardware: one front RealSense D455) and §III-A (camera points are the
 depth image unprojected with the intrinsics and transformed by the camera-to-base
-extrinsic); SPEC §2 (frames and units).
+extrinsic); docs/data-format.md (frames and units).
 
 The depth image is the z-depth along the optical axis in units of ``depth_scale``
 (uint16, 0 = no return), as a RealSense z16 stream. Rays are cast with

@@ -1,4 +1,4 @@
-"""Command line for the built-in simulator (SPEC §1.1; Paper §IV-A: ten demonstrations per task).
+"""Command line for the built-in simulator (docs/simulation.md; paper §IV-A: ten demonstrations per task).
 
     python -m tacit_pipeline.sim.cli generate --task ball --n 10 --out DIR --seed 0
 

@@ -1,4 +1,4 @@
-"""Every knob of the built-in simulator in one place (SPEC §1-2, Paper §IV-B, §IV-D).
+"""Every knob of the built-in simulator in one place (docs/simulation.md, docs/data-format.md; paper §IV-B, §IV-D).
 
 ``SimConfig`` nests the robot, camera, tactile, task and expert parameters. Values the
 paper fixes are the paper's (20 Hz control as on the robot, 30 s horizon, success held

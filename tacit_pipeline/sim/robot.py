@@ -1,6 +1,6 @@
 """The simulated robot: a 7-DoF arm with Franka FR3 kinematics and a 16-DoF LEAP-like hand.
 
-Paper §IV-A (hardware: Franka FR3 + LEAP hand, three sensed fingertips) and SPEC §4
+Paper §IV-A (hardware: Franka FR3 + LEAP hand, three sensed fingertips) and docs/method.md
 (23-D state / action: 7 arm joints + 16 hand joints).
 
 Joint order of state and action (23):

@@ -3,7 +3,7 @@
 Paper §IV-A (three 9DTact fingertips, thumb/index/middle), §III-A (an active cell is a
 taxel whose gel depth is below the activation depth; the calibrated 20 x 15 grid is
 placed in the world by the fixed sensor-to-fingertip calibration and the fingertip
-pose), §IV-D (activation depth 8.5 mm); SPEC §2-3 (the simulated gel rests at 9.0 mm).
+pose), §IV-D (activation depth 8.5 mm); docs/data-format.md, docs/method.md (the simulated gel rests at 9.0 mm).
 
 Sensor frame (the ``{f}_pad`` site): origin at the centre of the gel surface, +z the
 outward normal, +x along the 28 mm (20-row) side, +y along the 21 mm (15-col) side.
@@ -29,7 +29,7 @@ N_GEOM_GROUPS = 6  # mj_ray's geomgroup mask length (mjNGROUP)
 
 @dataclass
 class TactileConfig:
-    """All tactile parameters (SPEC §3 defaults)."""
+    """All tactile parameters (docs/method.md defaults)."""
 
     rows: int = TAXEL_GRID[0]  # taxel rows, along the pad's x (the episode format's 20 x 15 grid)
     cols: int = TAXEL_GRID[1]  # taxel columns, along the pad's y
@@ -59,7 +59,7 @@ def taxel_grid(config: TactileConfig | None = None) -> np.ndarray:
 
 def taxels_to_world(fingertip_pose: np.ndarray, sensor_to_fingertip: np.ndarray,
                     taxel_positions: np.ndarray) -> np.ndarray:
-    """World taxel positions (..., 3) = fingertip_pose @ sensor_to_fingertip @ taxel (SPEC §2)."""
+    """World taxel positions (..., 3) = fingertip_pose @ sensor_to_fingertip @ taxel (docs/data-format.md)."""
     fingertip_pose = np.asarray(fingertip_pose, dtype=np.float64)
     sensor_to_fingertip = np.asarray(sensor_to_fingertip, dtype=np.float64)
     if fingertip_pose.shape != (4, 4) or sensor_to_fingertip.shape != (4, 4):
