@@ -7,6 +7,7 @@ import matplotlib.pyplot as plt  # headless: matplotlib picks Agg; notebooks kee
 import numpy as np
 import pandas as pd
 
+from tacit_pipeline.evaluation.blind_replay import BLIND
 from tacit_pipeline.evaluation.metrics import STAGE_PREFIX
 from tacit_pipeline.evaluation.report.config import MISSING, _label
 
@@ -44,6 +45,12 @@ def plot_learning_curves(curves: pd.DataFrame, title: str = "learning curves"):
     x / y tracking slopes (with intervals) against training steps, one line per policy."""
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), layout="constrained")
     for name, g in curves.sort_values("steps").groupby("policy", sort=True):
+        if name == BLIND.policy:  # the reference is trained on nothing: a level across the curve, not a point
+            r = g.iloc[0]
+            axes[0].axhline(r["reach"] / r["trials"], color="grey", ls="-", lw=1, label=f"{name} reach")
+            axes[0].axhline(r["success"] / r["trials"], color="grey", ls="--", lw=1, label=f"{name} success")
+            axes[1].axhline(r["min_tip_distance_mm"], color="grey", lw=1, label=name)
+            continue
         s = g["steps"].to_numpy()
         line, = axes[0].plot(s, g["reach"] / g["trials"], marker="o", label=f"{name} reach")
         axes[0].plot(s, g["success"] / g["trials"], marker="x", ls="--", color=line.get_color(),
