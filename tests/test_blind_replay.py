@@ -263,4 +263,5 @@ def test_blind_asset_on_simulated_ball_stores_the_design_and_the_report_shows_it
     assert res.success
     curve = pd.read_csv(curve_dir(settings, "ball", BLIND.policy) / "learning_curve.csv")
     assert list(curve.policy) == [BLIND.policy] and list(curve.steps) == [0]
-    assert list(curve.trials) == [5 * settings.curve_trials_per_placement] and "stage_touched" in curve
+    assert list(curve.trials) == [5 * settings.curve_trials_per_placement * settings.curve_sessions]
+    assert "stage_touched" in curve

@@ -63,8 +63,9 @@ def test_study_listing_gives_each_step_its_estimate_and_names_the_measurements(c
     out = capsys.readouterr().out
     assert "stage 3: asset materialize -m assets.definitions --select ball/policy,ball/rollouts --partition tacit|1" \
         in out
-    # the study's budget (8,000 steps) at the measured rates: 8,000 x 0.22 s + 30 x 600 x 3.0 ms = 1,814 s
-    assert "primary for table6-seed1 | ~30 core-min: training 8,000 steps x 0.22 s + primary 30 trials x 600 " \
+    # the study's budget at the measured rates; under the paper's frame, whose budget curve has not given its
+    # verdict (policies.config.study_budget), the profile's 2,000 steps: 2,000 x 0.22 s + 30 x 600 x 3.0 ms = 494 s
+    assert "primary for table6-seed1 | ~8 core-min: training 2,000 steps x 0.22 s + primary 30 trials x 600 " \
            "steps x 3.0 ms" in out
     assert "heldout" not in out  # the subset has no Table V cell; peg_grid's shared cell fills Table IV too
     assert "--select peg_grid/policy,peg_grid/rollouts --partition tacit|1\n    primary for table4, table6-seed1" in out
