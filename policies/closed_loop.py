@@ -149,6 +149,30 @@ def observation_builder(observation_config, oracle: bool = False):
     return build
 
 
+def _trial_reporter(queue, session_index: int):
+    """``progress(done, total, info)`` of a session's ``run_trials``: each finished trial's record (session,
+    placement, reach, success, min tip distance, wall time) put on ``queue`` (None: nothing reported)."""
+    def trial_done(done: int, total: int, info: dict) -> None:
+        if queue is None:
+            return
+        from tacit_pipeline.evaluation.metrics import summarise_trials
+
+        row = summarise_trials(info["log"]).iloc[0]
+        queue.put({"session": session_index, "done": done, "total": total, "placement": info["placement"],
+                   "reach": bool(row["reach"]), "success": bool(info["success"]),
+                   "min_tip_distance_mm": float(1000 * row["min_tip_distance"]), "seconds": float(info["wall_s"])})
+
+    return trial_done
+
+
+def _tag_session(df: pd.DataFrame, rc, session_index: int, per_session: int) -> pd.DataFrame:
+    """A session's trial logs with its session index and evaluation seed, trials numbered across sessions."""
+    df["session"] = session_index
+    df["eval_seed"] = int(rc.session_seeds[0])
+    df["trial"] = df["trial"] + session_index * per_session
+    return df
+
+
 def _run_session(args) -> tuple[pd.DataFrame, dict | None]:
     checkpoint, task, meta, cfg, session_index, queue = args
     import torch
@@ -173,22 +197,11 @@ def _run_session(args) -> tuple[pd.DataFrame, dict | None]:
         if policy.config.use_attention and session_index == 0 else None
     per_session = len(rc.placements) * rc.trials_per_placement
 
-    def trial_done(done: int, total: int, info: dict) -> None:
-        if queue is None:
-            return
-        from tacit_pipeline.evaluation.metrics import summarise_trials
-
-        row = summarise_trials(info["log"]).iloc[0]
-        queue.put({"session": session_index, "done": done, "total": total, "placement": info["placement"],
-                   "reach": bool(row["reach"]), "success": bool(info["success"]),
-                   "min_tip_distance_mm": float(1000 * row["min_tip_distance"]), "seconds": float(info["wall_s"])})
+    trial_done = _trial_reporter(queue, session_index)
 
     df = run_trials(make_env, policy.predict_action, observation_builder(oc, policy.config.oracle_object),
                     meta, rc, on_step=recorder, progress=trial_done)
-    df["session"] = session_index
-    df["eval_seed"] = int(rc.session_seeds[0])
-    df["trial"] = df["trial"] + session_index * per_session
-    return df, (recorder.example if recorder is not None else None)
+    return _tag_session(df, rc, session_index, per_session), (recorder.example if recorder is not None else None)
 
 
 class _Direct:
@@ -202,6 +215,51 @@ class _Direct:
             self.fn(item)
 
 
+def _run_sessions(worker, job, n_sessions: int, config: ClosedLoopConfig, progress=None, on_trial=None) -> list:
+    """``worker(job(queue, s))`` for every session s, in order: in this process where ``config.workers`` <= 1,
+    else in a pool of spawned processes (``config.torch_threads`` OpenMP threads each), every finished trial's
+    record handed to ``on_trial`` through a queue as it comes and ``progress(done, total)`` per finished session."""
+    import queue as queue_mod
+    import time
+
+    if config.workers <= 1:
+        direct, results = _Direct(on_trial), []
+        for s in range(n_sessions):
+            results.append(worker(job(direct, s)))
+            if progress:
+                progress(s + 1, n_sessions)
+        return results
+    ctx = mp.get_context("spawn")
+    env = {"OMP_NUM_THREADS": str(config.torch_threads)}
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        with ctx.Manager() as manager, ctx.Pool(min(config.workers, n_sessions)) as pool:
+            q = manager.Queue()
+            pending = [pool.apply_async(worker, (job(q, s),)) for s in range(n_sessions)]
+            done = 0
+            while done < len(pending) or not q.empty():
+                try:
+                    item = q.get(timeout=0.5)
+                    if on_trial is not None:
+                        on_trial(item)
+                except queue_mod.Empty:
+                    pass
+                finished = sum(r.ready() for r in pending)
+                if finished > done and progress:
+                    for k in range(done, finished):
+                        progress(k + 1, len(pending))
+                done = finished
+                time.sleep(0.01 if done < len(pending) else 0)
+            return [r.get() for r in pending]
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def evaluate_checkpoint(checkpoint: str, task: str, meta: dict, config: ClosedLoopConfig = ClosedLoopConfig(),
                         progress=None, on_trial=None) -> tuple[pd.DataFrame, dict | None]:
     """Trial logs of every session of the design (one row per step) and, for attention
@@ -209,51 +267,12 @@ def evaluate_checkpoint(checkpoint: str, task: str, meta: dict, config: ClosedLo
     per finished session; ``on_trial(info)`` per finished trial (keys: session, placement, reach,
     success, min_tip_distance_mm, seconds), from worker processes through a queue. The observation
     config and ``n_action_steps`` are the checkpoint's (``checkpoint_protocol``)."""
-    import queue as queue_mod
-    import time
 
     config = checkpoint_protocol(checkpoint, task, config)
     rc, _ = trial_configs(task, config)
     meta = dict(meta, split=config.split, **config.extra_meta)
-    results = []
-    if config.workers <= 1:
-        direct = _Direct(on_trial)
-        jobs = [(str(checkpoint), task, meta, config, s, direct) for s in range(len(rc.session_seeds))]
-        for i, j in enumerate(jobs):
-            results.append(_run_session(j))
-            if progress:
-                progress(i + 1, len(jobs))
-    else:
-        ctx = mp.get_context("spawn")
-        env = {"OMP_NUM_THREADS": str(config.torch_threads)}
-        old = {k: os.environ.get(k) for k in env}
-        os.environ.update(env)
-        try:
-            with ctx.Manager() as manager, ctx.Pool(min(config.workers, len(rc.session_seeds))) as pool:
-                q = manager.Queue()
-                jobs = [(str(checkpoint), task, meta, config, s, q) for s in range(len(rc.session_seeds))]
-                pending = [pool.apply_async(_run_session, (j,)) for j in jobs]
-                done = 0
-                while done < len(pending) or not q.empty():
-                    try:
-                        item = q.get(timeout=0.5)
-                        if on_trial is not None:
-                            on_trial(item)
-                    except queue_mod.Empty:
-                        pass
-                    finished = sum(r.ready() for r in pending)
-                    if finished > done and progress:
-                        for k in range(done, finished):
-                            progress(k + 1, len(jobs))
-                    done = finished
-                    time.sleep(0.01 if done < len(pending) else 0)
-                results = [r.get() for r in pending]
-        finally:
-            for k, v in old.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
+    results = _run_sessions(_run_session, lambda q, s: (str(checkpoint), task, meta, config, s, q),
+                            len(rc.session_seeds), config, progress, on_trial)
     logs = pd.concat([r[0] for r in results], ignore_index=True)
     example = next((r[1] for r in results if r[1] is not None), None)
     return logs, example
@@ -300,22 +319,11 @@ def _run_replay_session(args) -> pd.DataFrame:
         env = SimEnv(task, cfg.sim)
         return HeldoutEnv(env, task) if cfg.split == "heldout" else env
 
-    def trial_done(done: int, total: int, info: dict) -> None:
-        if queue is None:
-            return
-        from tacit_pipeline.evaluation.metrics import summarise_trials
-
-        row = summarise_trials(info["log"]).iloc[0]
-        queue.put({"session": session_index, "done": done, "total": total, "placement": info["placement"],
-                   "reach": bool(row["reach"]), "success": bool(info["success"]),
-                   "min_tip_distance_mm": float(1000 * row["min_tip_distance"]), "seconds": float(info["wall_s"])})
+    trial_done = _trial_reporter(queue, session_index)
 
     policy = BlindReplay(actions, rc.n_action_steps)
     df = run_trials(make_env, policy, clock_builder(rc.fps), meta, rc, progress=trial_done)
-    df["session"] = session_index
-    df["eval_seed"] = int(rc.session_seeds[0])
-    df["trial"] = df["trial"] + session_index * per_session
-    return df
+    return _tag_session(df, rc, session_index, per_session)
 
 
 def evaluate_replay(actions, task: str, meta: dict, config: ClosedLoopConfig, n_action_steps: int,
@@ -325,37 +333,11 @@ def evaluate_replay(actions, task: str, meta: dict, config: ClosedLoopConfig, n_
     ``n_action_steps`` (``replay_protocol``): the sessions, placements, seeds, horizon and simulator of a trained
     policy's rollouts (§IV-D), run in ``config.workers`` processes. ``progress`` / ``on_trial`` as
     ``evaluate_checkpoint``'s."""
-    import queue as queue_mod
-    import time
 
     config = replay_protocol(task, config, n_action_steps)
     rc, _ = trial_configs(task, config)
     meta = dict(meta, split=config.split, **config.extra_meta)
     actions = np.asarray(actions, dtype=np.float64)
-    if config.workers <= 1 or len(rc.session_seeds) <= 1:
-        direct, results = _Direct(on_trial), []
-        for s in range(len(rc.session_seeds)):
-            results.append(_run_replay_session((actions, task, meta, config, s, direct)))
-            if progress:
-                progress(s + 1, len(rc.session_seeds))
-        return pd.concat(results, ignore_index=True)
-    ctx = mp.get_context("spawn")
-    with ctx.Manager() as manager, ctx.Pool(min(config.workers, len(rc.session_seeds))) as pool:
-        q = manager.Queue()
-        pending = [pool.apply_async(_run_replay_session, ((actions, task, meta, config, s, q),))
-                   for s in range(len(rc.session_seeds))]
-        done = 0
-        while done < len(pending) or not q.empty():
-            try:
-                item = q.get(timeout=0.5)
-                if on_trial is not None:
-                    on_trial(item)
-            except queue_mod.Empty:
-                pass
-            finished = sum(r.ready() for r in pending)
-            for k in range(done, finished):
-                if progress:
-                    progress(k + 1, len(pending))
-            done = finished
-            time.sleep(0.01 if done < len(pending) else 0)
-        return pd.concat([r.get() for r in pending], ignore_index=True)
+    results = _run_sessions(_run_replay_session, lambda q, s: (actions, task, meta, config, s, q),
+                            len(rc.session_seeds), config, progress, on_trial)
+    return pd.concat(results, ignore_index=True)
