@@ -277,10 +277,11 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
         raise ValueError("trial log: expected at least one row, got none")
     keys = trial_keys(df)
     located = located_positions(df).set_index(keys)
-    rows = []
+    rows, o_rows = [], []
     for key, g in df.sort_values(keys + ["step"]).groupby(keys, sort=True):
         key = key if isinstance(key, tuple) else (key,)
         o = located.loc[key if len(keys) > 1 else key[0], [f"l{a}" for a in AXES]].to_numpy(dtype=np.float64)
+        o_rows.append(o)
         try:
             rows.append(_summarise_one(g, dict(zip(keys, key)), config, o))
         except ValueError as exc:
@@ -290,9 +291,8 @@ def summarise_trials(df: pd.DataFrame, config: EvalConfig = EvalConfig()) -> pd.
         out["held_at_end"] = out["held_at_end"].astype("boolean")
     if "last_stage" in out:  # a stage name, or missing (NaN) when no stage was reached
         out["last_stage"] = out["last_stage"].astype("str")
-    med_keys = [k for k in keys if k != "trial"] + ["placement"]
-    for a in ("x", "y"):
-        out[f"o_{a}"] = out.groupby(med_keys)[f"obj0_{a}"].transform("median")
+    for i, a in enumerate(("x", "y")):  # o_j: the located position the closest approach was taken against
+        out[f"o_{a}"] = [o[i] for o in o_rows]
     return out
 
 
